@@ -134,13 +134,14 @@ def from_params(cls: type[T], params: Mapping[str, Any], prefix: str = "", *,
             missing.append(key)
             continue
         kwargs[f.name] = _coerce(f"{source}: {key}", hint, params[key])
-    if missing:
-        raise ConfigError(f"{source}: missing parameter(s): {', '.join(missing)}")
+    unknown: list[str] = []
     if strict:
         known = set(param_names(cls, prefix))
         unknown = sorted(k for k in params if k.startswith(prefix) and k not in known)
-        if unknown:
-            raise ConfigError(f"{source}: unknown parameter(s): {', '.join(unknown)}")
+    if missing or unknown:
+        parts = ([f"unknown parameter(s): {', '.join(unknown)}"] if unknown else []) + \
+                ([f"missing parameter(s): {', '.join(missing)}"] if missing else [])
+        raise ConfigError(f"{source}: {'; '.join(parts)}")
     return cls(**kwargs)
 
 

@@ -61,7 +61,7 @@ class Output:
 
 
 def _sgn(x: float) -> float:
-    return (x > 0.0) - (x < 0.0)
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 class SosmController:

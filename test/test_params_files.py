@@ -1,0 +1,49 @@
+"""Every params file in config/ reads, and its sections build the cores' parameter sets."""
+import pytest
+
+from quad_bringup import config as cfg
+from quad_common.config import ConfigError
+from quad_common.params_file import node_params, read_params_file
+
+
+def test_all_config_files_are_params_files(config_dir):
+    files = sorted(config_dir.glob("*.yaml"))
+    assert files
+    for f in files:
+        assert read_params_file(f)
+
+
+def test_paper_files_build_the_cores(config_dir):
+    sim = cfg.load_sim(config_dir / "paper_vehicle.yaml")
+    assert sim.vehicle.mass_kg == 0.422 and sim.vehicle.inertia_flu_kgm2[8] == 4.068e-3
+    g = cfg.load_gains(config_dir / "paper_gains_1khz.yaml")
+    assert g.kd_diag == (2.0, 2.0, 2.0) and g.gamma_diag == (0.001,) * 3 and g.sigma_max == 1.0e6
+    sc = cfg.load_scenarios(config_dir / "paper_scenarios.yaml")
+    assert sc.loop.loop_count == 4 and sc.regulation.target_enu_m == (0.1, 0.1, 0.5)
+
+
+def test_wildcard_section_is_overlaid_by_the_node_section(tmp_path):
+    f = tmp_path / "p.yaml"
+    f.write_text("/**:\n  ros__parameters:\n    a: 1\n    b: 2\n/ns/node:\n  ros__parameters:\n    b: 3\n    c: {d: 1e-3}\n")
+    assert node_params(f, "node") == {"a": 1, "b": 3, "c.d": 0.001}
+
+
+def test_unknown_key_in_a_section_is_an_error(tmp_path, config_dir):
+    f = tmp_path / "sim.yaml"
+    f.write_text((config_dir / "paper_vehicle.yaml").read_text().replace("plant_dt_s:", "plant_dts:"))
+    with pytest.raises(ConfigError, match="plant_dts"):
+        cfg.load_sim(f)
+
+
+@pytest.mark.parametrize("text,words", [
+    ("node: [1, 2]\n", "no 'ros__parameters'"),
+    ("node:\n  ros__parameters: {}\n  extra: 1\n", "unknown key"),
+    ("- a\n", "mapping of node names"),
+    ("a: [\n", "not valid YAML"),
+])
+def test_malformed_params_files_name_the_file(tmp_path, text, words):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        read_params_file(f)
+    assert str(f) in str(e.value) and words in str(e.value)
