@@ -66,12 +66,14 @@ MSG
 fi
 
 pip=("$venv/bin/python" -m pip --disable-pip-version-check -q)
+# Local index mirrors that a machine's pip.conf may list but not have are noise, not errors.
+quiet_pip() { "${pip[@]}" "$@" 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2); }
 log "installing pinned requirements (requirements.lock)"
-"${pip[@]}" install "pip==26.3"
-"${pip[@]}" install -r "$root/requirements.lock"
+quiet_pip install "pip==26.3"
+quiet_pip install -r "$root/requirements.lock"
 log "installing workspace packages (editable)"
 pkgs=()
 for p in "$root"/src/*/setup.py; do pkgs+=(-e "$(dirname "$p")"); done
-"${pip[@]}" install --no-build-isolation --no-deps "${pkgs[@]}"
+PYTHONWARNINGS=ignore quiet_pip install --no-build-isolation --no-deps "${pkgs[@]}"
 echo "$want" > "$stamp"
 log "ready: $venv"
