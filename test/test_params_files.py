@@ -14,7 +14,7 @@ def test_all_config_files_are_params_files(config_dir):
 
 
 def test_paper_files_build_the_cores(config_dir):
-    sim = cfg.load_sim(config_dir / "paper_vehicle.yaml")
+    sim = cfg.load_plant(config_dir / "paper_vehicle.yaml")
     assert sim.vehicle.mass_kg == 0.422 and sim.vehicle.inertia_flu_kgm2[8] == 4.068e-3
     g = cfg.load_gains(config_dir / "paper_gains_1khz.yaml")
     assert g.kd_diag == (2.0, 2.0, 2.0) and g.gamma_diag == (0.001,) * 3 and g.sigma_max == 1.0e6
@@ -30,9 +30,9 @@ def test_wildcard_section_is_overlaid_by_the_node_section(tmp_path):
 
 def test_unknown_key_in_a_section_is_an_error(tmp_path, config_dir):
     f = tmp_path / "sim.yaml"
-    f.write_text((config_dir / "paper_vehicle.yaml").read_text().replace("plant_dt_s:", "plant_dts:"))
-    with pytest.raises(ConfigError, match="plant_dts"):
-        cfg.load_sim(f)
+    f.write_text((config_dir / "paper_vehicle.yaml").read_text().replace("mass_kg:", "mas_kg:"))
+    with pytest.raises(ConfigError, match=r"unknown parameter\(s\): vehicle.mas_kg; missing parameter\(s\): vehicle.mass_kg"):
+        cfg.load_plant(f)
 
 
 @pytest.mark.parametrize("text,words", [

@@ -11,7 +11,9 @@ from pathlib import Path
 
 from quad_common.config import Validated, from_params, param
 from quad_common.params_file import node_params
-from quad_sim_node.vehicle import SimParams
+from quad_sim_node.simulator import SimNodeParams
+from quad_sim_node.vehicle import PlantParams
+from quad_sosm_control.flight_core import ControllerParams
 from quad_sosm_control.gains import SosmGains
 from quad_sosm_control.references import PaperLoopParams
 
@@ -20,6 +22,7 @@ Vec3 = tuple[float, float, float]
 SIM_NODE = "quad_sim"
 CONTROLLER_NODE = "sosm_controller"
 PAPER_SECTION = "quadfly_paper"
+MISSION_SECTION = "quadfly_mission"
 
 
 def config_dir() -> Path:
@@ -35,8 +38,9 @@ def config_dir() -> Path:
     raise FileNotFoundError("cannot find the config/ directory; set QUAD_SOSM_CONFIG=/path/to/config")
 
 
-def load_sim(path: str | Path) -> SimParams:
-    return from_params(SimParams, node_params(path, SIM_NODE), source=f"{path} [{SIM_NODE}]")
+def load_plant(paths) -> PlantParams:
+    """The vehicle and plant step out of the simulator's section (other sim keys are not read)."""
+    return from_params(PlantParams, node_params(paths, SIM_NODE), strict=False, source=f"{paths} [{SIM_NODE}]")
 
 
 def load_gains(path: str | Path) -> SosmGains:
@@ -69,3 +73,19 @@ class PaperScenarios(Validated):
 
 def load_scenarios(path: str | Path) -> PaperScenarios:
     return from_params(PaperScenarios, node_params(path, PAPER_SECTION), source=f"{path} [{PAPER_SECTION}]")
+
+
+def load_sim_node(paths) -> SimNodeParams:
+    """The simulator node's whole section (strict: an unknown key is an error)."""
+    return from_params(SimNodeParams, node_params(paths, SIM_NODE), source=f"{paths} [{SIM_NODE}]")
+
+
+def load_controller(paths) -> ControllerParams:
+    """The controller node's whole section (strict; ``use_sim_time`` is ROS's own)."""
+    params = {k: v for k, v in node_params(paths, CONTROLLER_NODE).items() if k != "use_sim_time"}
+    return from_params(ControllerParams, params, source=f"{paths} [{CONTROLLER_NODE}]")
+
+
+def load_mission(paths):
+    from .mission import MissionParams
+    return from_params(MissionParams, node_params(paths, MISSION_SECTION), source=f"{paths} [{MISSION_SECTION}]")

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from quad_sim_node.rigid_body import PlantState
-from quad_sim_node.vehicle import SimParams
+from quad_sim_node.vehicle import PlantParams
 from quad_sosm_control import frames
 from quad_sosm_control.gains import SosmGains
 from quad_sosm_control.references import HoldReference, PaperLoopReference
@@ -17,14 +17,14 @@ from .offline import Trace, run_closed_loop
 
 @dataclass(frozen=True)
 class PaperSetup:
-    sim: SimParams
+    sim: PlantParams
     gains: SosmGains
     scenarios: config.PaperScenarios
 
     @staticmethod
     def load(vehicle_file=None, gains_file=None, scenario_file=None) -> "PaperSetup":
         d = config.config_dir()
-        return PaperSetup(config.load_sim(vehicle_file or d / "paper_vehicle.yaml"),
+        return PaperSetup(config.load_plant(vehicle_file or d / "paper_vehicle.yaml"),
                           config.load_gains(gains_file or d / "paper_gains_1khz.yaml"),
                           config.load_scenarios(scenario_file or d / "paper_scenarios.yaml"))
 

@@ -118,8 +118,10 @@ def from_params(cls: type[T], params: Mapping[str, Any], prefix: str = "", *,
                 source: str = "parameters", strict: bool = True) -> T:
     """Build ``cls`` from a flat dict of dotted parameter names.
 
-    ``prefix`` selects a namespace (``"gains."``). With ``strict``, a key under the prefix that is not
-    a field is an error, so that a misspelt gain is never silently ignored.
+    ``prefix`` selects a namespace (``"gains."``). A key inside the namespace of a nested parameter
+    set that is not one of its fields is always an error, so that a misspelt gain is never silently
+    ignored; with ``strict``, so is any other key under ``prefix`` (use ``strict=False`` to read a
+    part of a node's section, e.g. the vehicle out of the simulator's parameters).
     """
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}
@@ -128,7 +130,7 @@ def from_params(cls: type[T], params: Mapping[str, Any], prefix: str = "", *,
         key = prefix + f.name
         hint = hints[f.name]
         if dataclasses.is_dataclass(hint):
-            kwargs[f.name] = from_params(hint, params, key + ".", source=source, strict=False)
+            kwargs[f.name] = from_params(hint, params, key + ".", source=source, strict=True)
             continue
         if key not in params:
             missing.append(key)

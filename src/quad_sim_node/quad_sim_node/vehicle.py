@@ -56,8 +56,8 @@ def inertia_flu_from_frd(j_frd: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class SimParams(Validated):
-    """Everything the simulator is configured with (params-file section ``quad_sim``)."""
+class PlantParams(Validated):
+    """The rigid body and its integration step (the part of the ``quad_sim`` section the paper needs)."""
 
     vehicle: VehicleParams
     plant_dt_s: float = param("fixed RK4 step of the plant", "s", lo=1e-6, hi=0.02)

@@ -1,0 +1,67 @@
+# The controller node (sosm_controller) for flights at the 75 Hz motion-capture rate.
+# Gains: the paper's law with a gain set for 75 Hz, 10 ms latency and 30 ms motor lag; check it with
+#   ./quadfly gains check --gains config/controller_flight_75hz.yaml --rate 75 --latency 0.01 --motor-lag 0.03
+# (docs/flight-gains.md). The paper's 1 kHz gains diverge at this rate.
+sosm_controller:
+  ros__parameters:
+    rigid_body: quad
+    watchdog_period_s: 0.01
+    diagnostics_period_s: 1.0
+    publish_internal_signals: true
+    input:
+      world_frame_id: world
+      velocity_source: twist            # twist | pose_difference (mocap servers without velocities)
+      twist_angular_frame: body         # world | body: frame of the twist's angular velocity
+      pair_tolerance_s: 0.002
+      velocity_filter_tau_s: 0.02
+      max_quaternion_norm_error: 0.05
+      max_sample_gap_s: 0.1
+    gains:
+      kd_diag: [0.02, 0.02, 0.04]       # K_d [N m s/rad]: K_d T/J ~ 0.13 at 75 Hz
+      gamma_diag: [0.001, 0.001, 0.001]
+      alpha: 9.0
+      k_sd: 50.0                        # S_d fades within ~4 samples at 75 Hz
+      sigma_max: 10.0                   # |gamma sigma| <= 0.01 rad/s
+      k1: 0.02
+      k2: 0.02
+      k1_bar: 0.02
+      k2_bar: 0.02
+      l1: 4.0
+      l2: 4.0
+      mass_kg: 0.422
+      gravity_mps2: 9.81
+    supervisor:
+      arm_mocap_max_age_s: 0.1
+      ground_height_m: 0.0
+      takeoff_height_m: 1.0
+      takeoff_speed_mps: 0.5
+      takeoff_tolerance_m: 0.05
+      landing_speed_mps: 0.4
+      landing_target_below_m: 0.2
+      landed_height_m: 0.05
+      landed_speed_mps: 0.1
+      landed_hold_s: 0.5
+      level_after_s: 0.1                # stage 1: level and hold
+      descend_after_s: 0.5              # stage 2: controlled descent
+      motors_off_after_s: 2.5           # stage 3: motors off
+      descent_accel_mps2: 1.0
+      thrust_min_n: 0.0
+      thrust_max_n: 12.0
+      torque_max_nm: [0.5, 0.5, 0.1]
+    trajectory:
+      type: none                        # none | hover | waypoints | circle | helix | paper_loop
+      hover_enu_m: [0.0, 0.0, 1.0]
+      waypoints_enu_m: [1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]
+      waypoint_hold_s: 4.0
+      circle_center_enu_m: [0.0, 0.0, 1.0]
+      circle_radius_m: 0.5
+      circle_period_s: 10.0
+      circle_revolutions: 1.0
+      helix_climb_mps: 0.05
+      paper_loop:
+        rise_height_m: 10.0
+        loop_start_s: 14.0
+        loop_rate_hz: 5.0
+        loop_count: 4
+        loop_axis: x
+        recover_height_m: 6.0

@@ -1,0 +1,161 @@
+"""Stability margins of a gain set at a given controller rate, latency and motor lag.
+
+The sampled closed loop (plant RK4 + motor lag + latency + the SOSM law at the sample rate) is
+linearised about hover by central finite differences of its one-period map, using the real cores:
+``RigidBodyPlant``, ``MotorSet`` and ``SosmController``. The loop is stable when every eigenvalue
+of that map lies inside the unit circle; each eigenvalue λ maps to a continuous pole ln(λ)/T whose
+damping ratio is reported.
+
+Not in the linear model: the sgn(S_q) integral (γ is set to ~0; discontinuous, of amplitude γ, and
+checked in the closed-loop flights instead), S_d (it has decayed), noise and saturation.
+
+Margins:
+* gain margin: the range of factors on K_d (attitude loop) and on the position gains
+  (k1, k2, k̄1, k̄2) over which the loop stays stable;
+* delay margin: how much latency can be added before it goes unstable.
+"""
+from __future__ import annotations
+
+import cmath
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quad_sim_node.motors import MotorParams, MotorSet
+from quad_sim_node.rigid_body import PlantState, RigidBodyPlant
+from quad_sim_node.vehicle import VehicleParams
+from quad_sosm_control import frames
+from quad_sosm_control.gains import SosmGains
+from quad_sosm_control.sosm import Measurement, Reference, SosmController
+
+HOVER_POS = (0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    rate_hz: float
+    latency_s: float
+    vehicle: VehicleParams
+    motors: MotorParams
+
+
+class SampledLoop:
+    """x = [plant (13), motor thrusts (4), queued motor commands (4 per pending sample)]."""
+
+    def __init__(self, spec: LoopSpec, gains: SosmGains):
+        self.spec = spec
+        self.gains = dataclasses.replace(gains, gamma_diag=(1e-12, 1e-12, 1e-12))
+        self.T = 1.0 / spec.rate_hz
+        self.n_sub = max(1, math.ceil(self.T / 0.001 - 1e-9))
+        self.dt = self.T / self.n_sub
+        lat_steps = int(round(spec.latency_s / self.dt))
+        self.n_pending, self.r_steps = divmod(lat_steps, self.n_sub)
+        self.latency_s = lat_steps * self.dt
+        self.ms = MotorSet(spec.motors)
+        hover = spec.vehicle.hover_thrust_n
+        self.u_hover = self.ms.wrench_to_motor_commands(hover, (0.0, 0.0, 0.0))
+        self.n_x = 13 + 4 + 4 * (self.n_pending + 1)
+
+    def equilibrium(self) -> np.ndarray:
+        return np.array([*HOVER_POS, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, *self.u_hover,
+                         *(self.u_hover * (self.n_pending + 1))], dtype=float)
+
+    def _control(self, x: np.ndarray) -> list[float]:
+        c = SosmController(self.gains)
+        ref = Reference(frames.vec_i_from_enu(HOVER_POS), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0)
+        level = Measurement(frames.vec_i_from_enu(HOVER_POS), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        c.step(level, ref, 0.0)          # t0 at the equilibrium: S(t0) = 0, so S_d = 0 afterwards
+        s = PlantState(tuple(x[0:3]), tuple(x[3:6]), tuple(x[6:10]), tuple(x[10:13]))
+        m = Measurement(frames.vec_i_from_enu(s.pos_w), frames.vec_i_from_enu(s.vel_w),
+                        frames.q_ia_from_q_enu_flu(s.q_wb), frames.vec_a_from_flu(s.omega_b))
+        out = c.step(m, ref, self.T)
+        return self.ms.wrench_to_motor_commands(out.thrust_n, frames.vec_flu_from_a(out.torque_a))
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        """One sample period from a capture instant to the next."""
+        u_new = self._control(x)
+        queue = [list(x[17 + 4 * i: 21 + 4 * i]) for i in range(self.n_pending + 1)]  # queue[0] applies now
+        plant = RigidBodyPlant(self.spec.vehicle, self.dt,
+                               PlantState((x[0], x[1], x[2] + 1e3), tuple(x[3:6]), tuple(x[6:10]), tuple(x[10:13])))
+        ms = MotorSet(self.spec.motors)
+        ms.thrust_n = list(x[13:17])
+        queue.append(u_new)
+        for k in range(self.n_sub):
+            if k == self.r_steps:
+                queue.pop(0)
+            ms.command_n = queue[0]
+            ms.step(self.dt)
+            thrust, torque = ms.wrench()
+            plant.step(thrust, torque)
+        s = plant.state
+        return np.array([s.pos_w[0], s.pos_w[1], s.pos_w[2] - 1e3, *s.vel_w, *s.q_wb, *s.omega_b, *ms.thrust_n,
+                         *[v for q in queue[:self.n_pending + 1] for v in q]], dtype=float)
+
+    def jacobian(self, eps: float = 1e-6) -> np.ndarray:
+        x0 = self.equilibrium()
+        jac = np.zeros((self.n_x, self.n_x))
+        for i in range(self.n_x):
+            d = np.zeros(self.n_x)
+            d[i] = eps
+            jac[:, i] = (self.step(x0 + d) - self.step(x0 - d)) / (2 * eps)
+        return jac
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.jacobian())
+
+
+def analyse(spec: LoopSpec, gains: SosmGains) -> dict:
+    loop = SampledLoop(spec, gains)
+    lam = loop.poles()
+    rho = float(np.max(np.abs(lam)))
+    zetas = []
+    for z in lam:
+        if abs(z) < 1e-6 or abs(z - 1) < 1e-9:
+            continue
+        s = cmath.log(z) / loop.T
+        if abs(s) > 1e-9:
+            zetas.append((-s.real / abs(s), abs(s)))
+    osc = [(zt, wn) for zt, wn in zetas if zt < 0.999]
+    worst = min(osc) if osc else (1.0, 0.0)
+    return {"rate_hz": spec.rate_hz, "latency_s": loop.latency_s, "motor_time_constant_s": spec.motors.time_constant_s,
+            "spectral_radius": rho, "stable": rho < 1.0, "min_damping_ratio": float(worst[0]),
+            "least_damped_natural_freq_hz": float(worst[1] / (2 * math.pi))}
+
+
+def _stable(spec, gains) -> bool:
+    return analyse(spec, gains)["spectral_radius"] < 1.0
+
+
+def _scale_search(pred, hi_limit=64.0, iters=12) -> tuple[float, float]:
+    """Smallest and largest factor c (in [1/hi_limit, hi_limit]) with pred(c) true, by bisection in log c."""
+    def edge(a, b):  # pred(a) true, pred(b) false
+        for _ in range(iters):
+            m = math.sqrt(a * b)
+            a, b = (m, b) if pred(m) else (a, m)
+        return a
+    up = hi_limit if pred(hi_limit) else edge(1.0, hi_limit)
+    down = 1.0 / hi_limit if pred(1.0 / hi_limit) else edge(1.0, 1.0 / hi_limit)
+    return down, up
+
+
+def margins(spec: LoopSpec, gains: SosmGains) -> dict:
+    res = analyse(spec, gains)
+    if not res["stable"]:
+        res.update(kd_factor_range=None, position_gain_factor_range=None, delay_margin_s=0.0)
+        return res
+    res["kd_factor_range"] = _scale_search(
+        lambda c: _stable(spec, dataclasses.replace(gains, kd_diag=tuple(c * k for k in gains.kd_diag))))
+    res["position_gain_factor_range"] = _scale_search(
+        lambda c: _stable(spec, dataclasses.replace(gains, k1=c * gains.k1, k2=c * gains.k2,
+                                                    k1_bar=c * gains.k1_bar, k2_bar=c * gains.k2_bar)))
+    lo, hi = 0.0, 0.2
+    if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + hi), gains):
+        res["delay_margin_s"] = hi
+    else:
+        for _ in range(10):
+            m = 0.5 * (lo + hi)
+            lo, hi = (m, hi) if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + m), gains) else (lo, m)
+        res["delay_margin_s"] = lo
+    return res
