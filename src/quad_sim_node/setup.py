@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'quad_sim = quad_sim_node.sim_node:main',
         ],
     },
 )

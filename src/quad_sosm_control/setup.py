@@ -21,7 +21,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'sosm_controller = quad_sosm_control.controller_node:main',
         ],
     },
 )

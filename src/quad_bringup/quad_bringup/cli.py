@@ -1,5 +1,7 @@
 """``quadfly``: the suite's command line.
 
+    quadfly fly --out DIR                 sim + controller nodes over DDS, the standard mission
+    quadfly gains check                   stability margins of a gain set at a rate/latency/lag
     quadfly paper regulation --out DIR    Sec. III-B, figures + metrics.json
     quadfly paper loop --out DIR          Sec. III-C, figures + metrics.json
     quadfly paper notes                   the measurements quoted in docs/paper-notes.md
@@ -37,6 +39,34 @@ def _notes(args) -> int:
     return 0
 
 
+def _fly(args) -> int:
+    from . import config, fly
+    d = config.config_dir()
+    sim_files = args.sim or [d / "paper_vehicle.yaml", d / "sim_flight.yaml"]
+    ctrl_files = args.controller or [d / "controller_flight_75hz.yaml"]
+    s = fly.fly(Path(args.out), sim_files, ctrl_files, args.mission or d / "mission.yaml", args.domain_id,
+                args.timeout, progress=not args.quiet)
+    fly.print_summary(s)
+    print(f"summary.json, plots and logs in {args.out}/", file=sys.stderr)
+    return 0 if s["result"] == "success" else 1
+
+
+def _gains(args) -> int:
+    from . import config, margins
+    d = config.config_dir()
+    gains = config.load_gains(args.gains)
+    plant = config.load_plant(args.vehicle or d / "paper_vehicle.yaml")
+    motors = config.load_sim_node([args.vehicle or d / "paper_vehicle.yaml", args.sim or d / "sim_flight.yaml"]).motors
+    import dataclasses
+    motors = dataclasses.replace(motors, time_constant_s=args.motor_lag)
+    spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors)
+    res = margins.margins(spec, gains)
+    print(json.dumps(res, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0 if res["stable"] else 1
+
+
 def _bench(args) -> int:
     from . import bench
     res = bench.bench_sim(args.seconds)
@@ -49,6 +79,31 @@ def _bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="quadfly", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
+
+    pf = sub.add_parser("fly", help="fly the standard mission: sim and controller as ROS 2 processes over DDS")
+    pf.add_argument("--out", required=True, help="output directory: summary.json, plots, node logs")
+    pf.add_argument("--sim", action="append", help="params file(s) of quad_sim (default: "
+                    "config/paper_vehicle.yaml + config/sim_flight.yaml); repeat for several")
+    pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller "
+                    "(default: config/controller_flight_75hz.yaml); repeat for several")
+    pf.add_argument("--mission", help="params file with the quadfly_mission section (default config/mission.yaml)")
+    pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: $ROS_DOMAIN_ID, "
+                    "else a random one in 100-199)")
+    pf.add_argument("--timeout", type=float, default=600.0, help="wall-time limit of the mission [s]")
+    pf.add_argument("--quiet", action="store_true")
+    pf.set_defaults(func=_fly)
+
+    pg = sub.add_parser("gains", help="gain-set tools")
+    gsub = pg.add_subparsers(dest="gains_cmd", required=True)
+    s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency and motor lag")
+    s.add_argument("--gains", required=True, help="params file with the sosm_controller gains")
+    s.add_argument("--rate", type=float, required=True, help="controller rate [Hz]")
+    s.add_argument("--latency", type=float, default=0.0, help="motion-capture latency [s]")
+    s.add_argument("--motor-lag", type=float, default=0.0, help="motor time constant [s]")
+    s.add_argument("--vehicle", help="params file with the vehicle (default config/paper_vehicle.yaml)")
+    s.add_argument("--sim", help="params file with the motor geometry (default config/sim_flight.yaml)")
+    s.add_argument("--json", help="also write the result to this file")
+    s.set_defaults(func=_gains)
 
     pp = sub.add_parser("paper", help="reproduce the paper's simulations (Sec. III)")
     psub = pp.add_subparsers(dest="paper_cmd", required=True)

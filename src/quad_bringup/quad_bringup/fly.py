@@ -1,0 +1,120 @@
+"""``quadfly fly``: the simulator and the controller as separate ROS 2 processes started with their
+params files (what a launch file does), the standard mission flown through the controller's services,
+a tracking summary and plots; everything torn down at the end, whatever happens."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import sys
+import time
+from pathlib import Path
+
+from quad_common.config import ConfigError
+
+from . import config, flight_plots
+from .mission import Mission
+from .processes import NodeSpec, ProcessGroup
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def ros_env(domain_id: int | None) -> dict[str, str]:
+    """The environment for the nodes: a domain of the flight's own, discovery on this host only.
+
+    The simulator impersonates vrpn_mocap; never run it on the domain of a real vehicle."""
+    env = dict(os.environ)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    elif "ROS_DOMAIN_ID" not in env:
+        env["ROS_DOMAIN_ID"] = str(random.randint(100, 199))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
+    ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
+    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {})),
+            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params)]
+
+
+def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = None,
+        wall_timeout_s: float = 600.0, ctrl_overrides=None, sim_overrides=None, progress: bool = True) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    # Validate every file before anything starts: a bad value is reported here, by file and name.
+    sim_p = config.load_sim_node(sim_files)
+    ctrl_p = config.load_controller(ctrl_files)
+    mission_p = config.load_mission(mission_file)
+    if abs(mission_p.takeoff_height_m - ctrl_p.supervisor.takeoff_height_m) > 1e-9:
+        raise ConfigError(f"{mission_file}: takeoff_height_m = {mission_p.takeoff_height_m} differs from the "
+                          f"controller's supervisor.takeoff_height_m = {ctrl_p.supervisor.takeoff_height_m}")
+    lockstep = sim_p.mode == "lockstep"
+    env = ros_env(domain_id)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    _say(f"[fly] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
+         f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']}  sim {sim_p.mode}, logs in {out / 'logs'}/")
+
+    group = ProcessGroup(out / "logs", env)
+    old_term = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
+    mission = Mission(mission_p)
+    node = None
+    wall0 = time.monotonic()
+    try:
+        for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
+            group.start(spec)
+        import rclpy   # after the environment is set: the domain is read at init
+        from .mission_node import MissionNode
+        rclpy.init(args=[])
+        node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
+        why = node.wait_ready(60.0)
+        dead = group.dead()
+        if dead:
+            why = "node(s) exited: " + ", ".join(f"{n} (code {c}):\n{group.log_tail(n)}" for n, c in dead.items())
+        if why:
+            mission.failed = why
+        else:
+            def report(t, phase):
+                if progress:
+                    _say(f"[fly] t = {t:7.2f} s sim, {time.monotonic() - wall0:6.1f} s wall: {phase}")
+                d = group.dead()
+                if d:
+                    mission.failed = "node(s) exited: " + ", ".join(f"{n} (code {c})" for n, c in d.items())
+            node.fly(wall_timeout_s, progress=report)
+    except KeyboardInterrupt:
+        mission.failed = mission.failed or "interrupted"
+        _say("[fly] interrupted: stopping the nodes")
+    finally:
+        group.stop_all()
+        signal.signal(signal.SIGTERM, old_term)
+        rec = node.rec if node is not None else {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
+        if node is not None:
+            node.destroy_node()
+            import rclpy
+            rclpy.try_shutdown()
+    wall = time.monotonic() - wall0
+    s = mission.summary()
+    sim_t = s["duration_s"] if s["phases"] else 0.0
+    s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
+             sim_mode=sim_p.mode, exit_codes={n: p.returncode for n, p in group.procs.items()})
+    s["plots"] = [str(p.name) for p in flight_plots.flight(rec, out, s["phases"])]
+    (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
+    with open(out / "recording.json", "w") as f:
+        json.dump(rec, f)
+    return s
+
+
+def print_summary(s: dict) -> None:
+    print(f"mission: {s['result']}" + (f" ({s['reason']})" if s["reason"] else ""))
+    print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}")
+    for ph in s["phases"]:
+        if "rms_m" in ph:
+            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {ph['rms_m']:8.3f} "
+                  f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}")
+        else:
+            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f}")
+    print(f"{s['duration_s']:.1f} s simulated in {s['wall_s']:.1f} s wall ({s['sim_s_per_wall_s']:.1f}x), "
+          f"sim {s['sim_mode']}")

@@ -1,0 +1,160 @@
+"""ROS 2 client that flies a ``Mission`` through the controller's services and setpoint topics and
+records what happened. The only file of quad_bringup that touches rclpy.
+
+It runs on the simulator's /clock in lockstep (``use_sim_time``), so its phases are timed in
+simulated seconds, like the vehicle.
+"""
+from __future__ import annotations
+
+import math
+
+import time
+
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped, Transform, Twist, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from .mission import Action, Mission
+
+MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
+
+
+def _sec(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _duration(t_s: float) -> Duration:
+    ns = int(round(t_s * 1e9))
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class MissionNode(Node):
+    def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
+                 controller_node: str = "sosm_controller", use_sim_time: bool = True):
+        super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
+        self.mission = mission
+        self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
+        self.pub_pose = self.create_publisher(PoseStamped, "command_pose", 10)
+        self.pub_traj = self.create_publisher(MultiDOFJointTrajectory, "command_trajectory", 10)
+        self.state = "UNKNOWN"
+        self.truth = None
+        self.last_mocap_t = -math.inf
+        self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
+        self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
+        self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50)
+        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
+        self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
+        self.create_subscription(Float64MultiArray, f"/{sim_node}/motors", self._on_motors, 50)
+        self.pending = 0
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # --- recording ----------------------------------------------------------------------------
+    def _on_state(self, m: String) -> None:
+        self.state = m.data
+        self.rec["state"].append((self.now_s(), m.data))
+
+    def _on_odom(self, m: Odometry) -> None:
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        self.truth = (p.x, p.y, p.z)
+        self.rec["odom"].append((_sec(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+
+    def _on_mocap(self, m: PoseStamped) -> None:
+        self.last_mocap_t = _sec(m.header.stamp)
+
+    def _on_cmd(self, m: WrenchStamped) -> None:
+        w = m.wrench
+        self.rec["cmd"].append((_sec(m.header.stamp), w.force.z, w.torque.x, w.torque.y, w.torque.z))
+
+    def _on_ref(self, m: PoseStamped) -> None:
+        p = m.pose.position
+        self.rec["ref"].append((_sec(m.header.stamp), p.x, p.y, p.z))
+
+    def _on_motors(self, m: Float64MultiArray) -> None:
+        self.rec["motors"].append((self.now_s(), *m.data))
+
+    # --- actions ------------------------------------------------------------------------------
+    def wait_ready(self, timeout_s: float) -> str | None:
+        """Wait (wall time) for the controller's services and the first flight state."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self, timeout_sec=0.1)
+            if self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values()):
+                return None
+        missing = [n for n, c in self.clients_.items() if not c.service_is_ready()]
+        return f"controller not ready after {timeout_s} s (services missing: {missing or 'none'}, " \
+               f"flight state {self.state})"
+
+    def execute(self, a: Action) -> None:
+        if a.kind in SERVICES:
+            fut = self.clients_[a.kind].call_async(Trigger.Request())
+            self.pending += 1
+
+            def done(f, a=a):
+                self.pending -= 1
+                r = f.result()
+                self.mission.result(a, bool(r and r.success), r.message if r else "no response")
+            fut.add_done_callback(done)
+        elif a.kind == "pose":
+            m = PoseStamped()
+            m.header.stamp = self.get_clock().now().to_msg()
+            m.header.frame_id = "world"
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = a.pos_enu
+            m.pose.orientation.w = 1.0
+            self.pub_pose.publish(m)
+        elif a.kind == "trajectory":
+            m = MultiDOFJointTrajectory()
+            m.header.stamp = self.get_clock().now().to_msg()
+            m.header.frame_id = "world"
+            m.joint_names = ["base_link"]
+            for t, p, v in zip(a.times_s, a.points_enu, a.vels_enu):
+                pt = MultiDOFJointTrajectoryPoint()
+                tr = Transform()
+                tr.translation.x, tr.translation.y, tr.translation.z = p
+                tr.rotation.w = 1.0
+                tw = Twist()
+                tw.linear.x, tw.linear.y, tw.linear.z = v
+                pt.transforms, pt.velocities, pt.time_from_start = [tr], [tw], _duration(t)
+                m.points.append(pt)
+            self.pub_traj.publish(m)
+        else:
+            raise ValueError(a.kind)
+
+    def fly(self, wall_timeout_s: float, step_s: float = 0.01, progress=None) -> None:
+        """Step the mission every ``step_s`` of simulated time until it ends or the wall timeout."""
+        deadline = time.monotonic() + wall_timeout_s
+        next_t = -math.inf
+        phase = None
+        while not (self.mission.done or self.mission.failed):
+            if time.monotonic() > deadline:
+                self.mission.failed = f"mission not finished within {wall_timeout_s} s of wall time"
+                break
+            rclpy.spin_once(self, timeout_sec=0.01)
+            now = self.now_s()
+            if now < next_t or self.truth is None:
+                continue
+            next_t = now + step_s
+            mocap_ok = now - self.last_mocap_t < 0.1
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok):
+                self.execute(a)
+            if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
+                phase = self.mission.phases[-1].name
+                progress(now, phase)
+        # let the last service answers arrive
+        end = time.monotonic() + 2.0
+        while self.pending and time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+
+

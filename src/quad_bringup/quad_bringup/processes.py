@@ -1,0 +1,98 @@
+"""Starting and stopping the suite's nodes as separate processes, the way a launch file would:
+``<exe> --ros-args --params-file A --params-file B -p k:=v -r from:=to``. No ROS imports.
+
+Each node runs in its own session (process group) with its output in ``DIR/logs/<name>.log``;
+``stop_all`` sends SIGINT (rclpy's clean shutdown), then SIGTERM, then SIGKILL, so that no
+process is left behind, whatever happened.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+def executable(name: str) -> str:
+    """A console script of the suite: next to this Python (the venv), else on PATH."""
+    here = Path(sys.executable).parent / name
+    if here.exists():
+        return str(here)
+    found = shutil.which(name)
+    if found is None:
+        raise FileNotFoundError(f"executable {name!r} not found next to {sys.executable} nor on PATH")
+    return found
+
+
+@dataclass
+class NodeSpec:
+    name: str                      # for logs
+    exe: str                       # console script name (quad_sim, sosm_controller, ...)
+    params_files: list[Path] = field(default_factory=list)
+    params: dict[str, str] = field(default_factory=dict)     # -p name:=value
+    remaps: dict[str, str] = field(default_factory=dict)     # -r from:=to
+
+    def argv(self) -> list[str]:
+        a = [executable(self.exe), "--ros-args"]
+        for f in self.params_files:
+            a += ["--params-file", str(f)]
+        for k, v in self.params.items():
+            a += ["-p", f"{k}:={v}"]
+        for k, v in self.remaps.items():
+            a += ["-r", f"{k}:={v}"]
+        return a
+
+
+class ProcessGroup:
+    def __init__(self, log_dir: Path, env: dict[str, str]):
+        self.log_dir = log_dir
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs = []
+        log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, spec: NodeSpec) -> subprocess.Popen:
+        log = open(self.log_dir / f"{spec.name}.log", "w")
+        self._logs.append(log)
+        p = subprocess.Popen(spec.argv(), stdout=log, stderr=subprocess.STDOUT, env=self.env,
+                             start_new_session=True)
+        self.procs[spec.name] = p
+        return p
+
+    def dead(self) -> dict[str, int]:
+        """Nodes that have exited, with their exit codes."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() is not None}
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        p = self.procs[name]
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+
+    def stop_all(self, grace_s: float = 5.0) -> None:
+        for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+            alive = [p for p in self.procs.values() if p.poll() is None]
+            if not alive:
+                break
+            for p in alive:
+                try:
+                    os.killpg(p.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + wait
+            for p in alive:
+                try:
+                    p.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+        for log in self._logs:
+            log.close()
+
+    def log_tail(self, name: str, lines: int = 20) -> str:
+        try:
+            return "\n".join((self.log_dir / f"{name}.log").read_text().splitlines()[-lines:])
+        except OSError:
+            return ""

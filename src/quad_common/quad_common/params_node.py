@@ -1,0 +1,121 @@
+"""ROS 2 glue for the validated parameter sets: the one module of quad_common that imports rclpy.
+
+``NodeParams(node, cls)`` declares one ROS parameter per field of ``cls`` (nested sets as dotted
+names), each with a descriptor (type, description with unit, range, read-only where asked), reads
+the values given by ``--params-file``/``-p``, refuses unknown keys, builds the frozen dataclass
+(which validates), and from then on refuses any ``set_parameters`` that would make it invalid;
+accepted changes are handed over as one new, complete parameter set.
+"""
+from __future__ import annotations
+
+import sys
+import typing
+from collections.abc import Callable, Iterable
+from typing import Any, Generic, TypeVar
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .config import ConfigError, from_params, param_specs
+
+T = TypeVar("T")
+
+# Parameters rclpy declares on every node by itself.
+ROS_OWN = frozenset({"use_sim_time", "start_type_description_service", "qos_overrides"})
+
+
+def _ptype(hint: Any) -> Parameter.Type:
+    if hint is bool:
+        return Parameter.Type.BOOL
+    if hint is int:
+        return Parameter.Type.INTEGER
+    if hint is float:
+        return Parameter.Type.DOUBLE
+    if hint is str:
+        return Parameter.Type.STRING
+    if typing.get_origin(hint) is tuple:
+        return Parameter.Type.DOUBLE_ARRAY
+    raise TypeError(f"no ROS parameter type for {hint!r}")
+
+
+def descriptor(name: str, hint: Any, meta: dict, read_only: bool) -> ParameterDescriptor:
+    unit = f" [{meta['unit']}]" if meta.get("unit") else ""
+    d = ParameterDescriptor(name=name, description=f"{meta.get('doc', '')}{unit}", read_only=read_only)
+    choices = meta.get("choices")
+    if choices:
+        d.additional_constraints = "one of: " + ", ".join(choices)
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if (lo is not None or hi is not None) and hint in (float, int):
+        if hint is float:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(lo) if lo is not None else -sys.float_info.max,
+                to_value=float(hi) if hi is not None else sys.float_info.max, step=0.0)]
+        else:
+            d.integer_range = [IntegerRange(from_value=int(lo) if lo is not None else -(2 ** 63),
+                                            to_value=int(hi) if hi is not None else 2 ** 63 - 1, step=0)]
+        if meta.get("lo_open") or meta.get("hi_open"):
+            d.additional_constraints = (d.additional_constraints + "; " if d.additional_constraints else "") + \
+                ("exclusive bounds" if meta.get("lo_open") and meta.get("hi_open") else
+                 "lower bound exclusive" if meta.get("lo_open") else "upper bound exclusive")
+    return d
+
+
+class NodeParams(Generic[T]):
+    """The parameter set ``cls`` of ``node``, declared, validated and kept valid."""
+
+    def __init__(self, node: Node, cls: type[T], read_only: Iterable[str] = (),
+                 on_change: Callable[[T], None] | None = None):
+        self.node = node
+        self.cls = cls
+        self.specs = param_specs(cls)
+        self.names = [n for n, _, _ in self.specs]
+        ro = set(read_only)
+        overrides = node._parameter_overrides   # what --params-file and -p gave this node
+        unknown = sorted(set(overrides) - set(self.names) - ROS_OWN)
+        if unknown:
+            raise ConfigError(f"{node.get_name()}: unknown parameter(s) in the params file or -p: "
+                              f"{', '.join(unknown)}")
+        missing = []
+        for name, hint, meta in self.specs:
+            if name not in overrides:
+                missing.append(name)
+                continue
+            try:
+                node.declare_parameter(name, _ptype(hint), descriptor(name, hint, meta, name in ro))
+            except Exception as e:  # rclpy raises its own types for a wrong type or a value out of range
+                raise ConfigError(f"{node.get_name()}: parameter {name} = {overrides[name].value!r}: "
+                                  f"{type(e).__name__}: {e}") from None
+        if missing:
+            raise ConfigError(f"{node.get_name()}: missing parameter(s): {', '.join(missing)} "
+                              "(every number lives in a params file; see config/)")
+        self.value: T = self._build({n: node.get_parameter(n).value for n in self.names})
+        self._on_change = on_change
+        self._pending: T | None = None
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _build(self, flat: dict[str, Any]) -> T:
+        flat = {k: (list(v) if not isinstance(v, (str, bool, int, float)) else v) for k, v in flat.items()}
+        return from_params(self.cls, flat, source=self.node.get_name())
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        flat = {n: self.node.get_parameter(n).value for n in self.names}
+        for p in params:
+            if p.name in ROS_OWN:
+                continue
+            if p.name not in flat:
+                return SetParametersResult(successful=False, reason=f"unknown parameter {p.name}")
+            flat[p.name] = p.value
+        try:
+            self._pending = self._build(flat)
+        except (ConfigError, TypeError, ValueError) as e:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Parameter]) -> None:
+        if self._pending is not None and any(p.name in self.names for p in params):
+            self.value, self._pending = self._pending, None
+            if self._on_change is not None:
+                self._on_change(self.value)

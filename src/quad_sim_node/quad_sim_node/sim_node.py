@@ -1,0 +1,223 @@
+"""ROS 2 simulator node: impersonates vrpn_mocap and closes the loop. The only file here touching rclpy.
+
+Topics:
+  out  /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
+  out  /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; angular in mocap.twist_angular_frame)
+  out  ~/odom        nav_msgs/Odometry             ground truth (twist in the body frame, as Odometry says)
+  out  ~/motors      std_msgs/Float64MultiArray    actual per-motor thrust [N]
+  out  /clock        rosgraph_msgs/Clock           lockstep mode only
+  out  /diagnostics  diagnostic_msgs/DiagnosticArray
+  in   command_wrench  geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU
+
+Modes: ``lockstep`` publishes the poses released at t, then waits (wall time, up to
+``lockstep_timeout_s``) for the command stamped with the last of them, applies it and steps on:
+deterministic and faster than real time; the other nodes run on /clock. While motion capture is
+lost (dropouts, outage) there is no command to wait for, and the sim paces itself by pumping the
+executor briefly each sample period so that the controller's watchdog commands get through.
+``realtime`` steps with the wall clock (times ``realtime_factor``) and stamps with ROS time.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from quad_common.config import ConfigError, param_names
+from quad_common.params_node import NodeParams
+
+from .disturbances import Disturbances
+from .simulator import SimNodeParams, Simulator
+
+MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+RUNTIME_SETTABLE = ("disturbances.", "mocap.position_noise_m", "mocap.attitude_noise_rad", "mocap.velocity_noise_mps",
+                    "mocap.angular_velocity_noise_rps", "mocap.dropout_probability", "mocap.outage_",
+                    "mocap.latency_s", "mocap.jitter_s", "command_timeout_s", "lockstep_timeout_s", "realtime_factor")
+
+
+def _to_stamp(stamp, t_s: float) -> None:
+    ns = int(round(t_s * 1e9))
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__("quad_sim")
+        read_only = [n for n in param_names(SimNodeParams) if not n.startswith(RUNTIME_SETTABLE)]
+        self.params = NodeParams(self, SimNodeParams, read_only, on_change=self._on_params)
+        p = self.params.value
+        self.sim = Simulator(p)
+        self.lockstep = p.mode == "lockstep"
+        # Lockstep: simulated time is ROS time (published on /clock). Realtime: stamps are ROS time now.
+        self._epoch = 0.0 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
+        base = f"/vrpn_mocap/{p.rigid_body}"
+        self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
+        self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
+        self.pub_odom = self.create_publisher(Odometry, "~/odom", 10)
+        self.pub_motors = self.create_publisher(Float64MultiArray, "~/motors", 10)
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_QOS)
+        self._waiting_for: tuple[int, int] | None = None
+        self._matched = False
+        self.lockstep_timeouts = 0
+        self.commands = 0
+        self._next_odom = 0.0
+        self._wall0 = time.monotonic()
+        self.create_timer(1.0, self._publish_diagnostics)
+        if not self.lockstep:
+            self.create_timer(0.002, self._realtime_step)
+        self.get_logger().info(f"up: {p.mode}, publishing {base}/pose at {p.mocap.rate_hz} Hz, "
+                               f"plant step {p.plant_dt_s * 1e3:.1f} ms, motors {p.motors.model}")
+
+    def _on_params(self, p: SimNodeParams) -> None:
+        self.sim.params = p
+        self.sim.disturbances = Disturbances(p.disturbances)
+        self.sim.mocap.params = p.mocap
+        self.get_logger().info("parameters updated")
+
+    def _on_command(self, msg: WrenchStamped) -> None:
+        w = msg.wrench
+        vals = (w.force.z, w.torque.x, w.torque.y, w.torque.z)
+        if not all(math.isfinite(v) for v in vals):
+            self.get_logger().warning("non-finite command ignored")
+            return
+        self.sim.set_wrench(w.force.z, (w.torque.x, w.torque.y, w.torque.z))
+        self.commands += 1
+        if self._waiting_for == (msg.header.stamp.sec, msg.header.stamp.nanosec):
+            self._matched = True
+
+    def publish_samples(self, samples) -> None:
+        p = self.params.value
+        for s in samples:
+            t = self._epoch + s.stamp_s
+            m = PoseStamped()
+            _to_stamp(m.header.stamp, t)
+            m.header.frame_id = p.world_frame_id
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = s.pos_w
+            m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = s.q_wb
+            tw = TwistStamped()
+            tw.header = m.header
+            tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = s.vel_w
+            tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = s.omega
+            self.pub_pose.publish(m)
+            self.pub_twist.publish(tw)
+            self._waiting_for = (m.header.stamp.sec, m.header.stamp.nanosec)
+            self._matched = False
+
+    def publish_clock(self) -> None:
+        c = Clock()
+        _to_stamp(c.clock, self._epoch + self.sim.t_s)
+        self.pub_clock.publish(c)
+
+    def publish_truth(self) -> None:
+        p = self.params.value
+        t = self.sim.t_s
+        if t + 1e-9 < self._next_odom:
+            return
+        self._next_odom = t + 1.0 / p.odom_rate_hz
+        s = self.sim.state
+        o = Odometry()
+        _to_stamp(o.header.stamp, self._epoch + t)
+        o.header.frame_id = p.world_frame_id
+        o.child_frame_id = f"{p.rigid_body}/base_link"
+        o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = s.pos_w
+        q = o.pose.pose.orientation
+        q.w, q.x, q.y, q.z = s.q_wb
+        # Odometry's twist is in child_frame_id: rotate the world velocity into the body.
+        w, x, y, z = s.q_wb
+        vx, vy, vz = s.vel_w
+        r = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
+             (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
+             (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))   # R^T
+        o.twist.twist.linear.x, o.twist.twist.linear.y, o.twist.twist.linear.z = (
+            r[0][0] * vx + r[0][1] * vy + r[0][2] * vz, r[1][0] * vx + r[1][1] * vy + r[1][2] * vz,
+            r[2][0] * vx + r[2][1] * vy + r[2][2] * vz)
+        o.twist.twist.angular.x, o.twist.twist.angular.y, o.twist.twist.angular.z = s.omega_b
+        self.pub_odom.publish(o)
+        self.pub_motors.publish(Float64MultiArray(data=[float(f) for f in self.sim.motors.thrust_n]))
+
+    # --- lockstep ---------------------------------------------------------------------------
+    def spin_lockstep(self, executor) -> None:
+        last_note = 0.0
+        while rclpy.ok() and self.count_publishers("command_wrench") == 0:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last_note > 5.0:
+                self.get_logger().info("lockstep: waiting for a publisher on command_wrench")
+                last_note = time.monotonic()
+        period = 1.0 / self.params.value.mocap.rate_hz
+        while rclpy.ok():
+            samples = self.sim.advance_to_next_event(self.sim.t_s + period)
+            self.publish_clock()
+            self.publish_truth()
+            if samples:
+                self.publish_samples(samples)
+                deadline = time.monotonic() + self.params.value.lockstep_timeout_s
+                while not self._matched and rclpy.ok():
+                    left = deadline - time.monotonic()
+                    if left <= 0.0:
+                        self.lockstep_timeouts += 1
+                        break
+                    executor.spin_once(timeout_sec=left)
+            else:
+                executor.spin_once(timeout_sec=0.002)
+            executor.spin_once(timeout_sec=0.0)
+
+    # --- realtime ---------------------------------------------------------------------------
+    def _realtime_step(self) -> None:
+        target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
+        samples = self.sim.advance_to(target)
+        self.publish_truth()
+        self.publish_samples(samples)
+
+    def _publish_diagnostics(self) -> None:
+        s = self.sim
+        wall = time.monotonic() - self._wall0
+        st = DiagnosticStatus(name=f"{self.get_name()}: simulator", hardware_id=self.params.value.rigid_body,
+                              level=DiagnosticStatus.OK, message=f"{self.params.value.mode}, t = {s.t_s:.2f} s")
+        kv = {"sim_time_s": f"{s.t_s:.3f}", "sim_s_per_wall_s": f"{s.t_s / max(wall, 1e-9):.2f}",
+              "commands": str(self.commands), "stale_command_steps": str(s.stale_command_steps),
+              "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
+              "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground)}
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray(status=[st])
+        _to_stamp(arr.header.stamp, self._epoch + s.t_s)
+        self.pub_diag.publish(arr)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if node.lockstep:
+            node.spin_lockstep(executor)
+        else:
+            executor.spin()
+    except ConfigError as e:
+        print(f"quad_sim: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,290 @@
+"""ROS 2 controller node: motion capture in, body wrench out. The only file here touching rclpy.
+
+Topics (REP 103: world ENU, body FLU, SI):
+  in   /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
+  in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; unused with pose_difference)
+  in   command_pose         geometry_msgs/PoseStamped             position setpoint (REP 147)
+  in   command_trajectory   trajectory_msgs/MultiDOFJointTrajectory timed points (REP 147)
+  out  command_wrench       geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU,
+                                                         stamp = stamp of the pose it was computed from
+  out  flight_state         std_msgs/String (latched)     DISARMED, ARMED, TAKING_OFF, FLYING, ...
+  out  ~/s_q ~/sigma ~/tau_a ~/tau_p   geometry_msgs/Vector3Stamped  (paper body frame A = FRD)
+  out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
+  out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
+  out  /diagnostics         diagnostic_msgs/DiagnosticArray
+Services (std_srvs/Trigger): arm, disarm, takeoff, land, emergency_stop, ~/start_trajectory.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped, Vector3Stamped, WrenchStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from quad_common.config import ConfigError
+from quad_common.params_node import NodeParams
+
+from .flight_core import Command, ControllerParams, FlightCore
+from .mocap_input import PoseIn, TwistIn
+from .setpoints import Sampled
+
+MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
+             "input.world_frame_id", "input.velocity_source")
+
+
+def _sec(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _stamp(msg_stamp, t_s: float) -> None:
+    sec = math.floor(t_s)
+    msg_stamp.sec = int(sec)
+    msg_stamp.nanosec = min(999_999_999, int(round((t_s - sec) * 1e9)))
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("sosm_controller")
+        self.params = NodeParams(self, ControllerParams, READ_ONLY, on_change=self._on_params)
+        p = self.params.value
+        self.core = FlightCore(p)
+        self._n_transitions = 0
+        self._latencies: list[float] = []
+        self._proc_us: list[float] = []
+        self._poses_window = 0
+        self._window_t0 = time.monotonic()
+        self._stamps: dict[float, object] = {}    # float stamp -> the exact header stamp it came from
+        base = f"/vrpn_mocap/{p.rigid_body}"
+        self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
+        if p.input.velocity_source == "twist":
+            self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
+        self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
+        self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
+        self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
+        self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        if p.publish_internal_signals:
+            self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
+            self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
+            self.pub_tau_a = self.create_publisher(Vector3Stamped, "~/tau_a", 10)
+            self.pub_tau_p = self.create_publisher(Vector3Stamped, "~/tau_p", 10)
+            self.pub_qe = self.create_publisher(QuaternionStamped, "~/attitude_error", 10)
+            self.pub_ref = self.create_publisher(PoseStamped, "~/reference", 10)
+        for name, fn in (("arm", self.core.arm), ("disarm", self.core.disarm), ("takeoff", self.core.takeoff),
+                         ("land", self.core.land), ("~/start_trajectory", self.core.start_builtin)):
+            self.create_service(Trigger, name, self._trigger(name, fn))
+        self.create_service(Trigger, "emergency_stop", self._on_estop)
+        self.create_timer(p.watchdog_period_s, self._on_watchdog)
+        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+        self._publish_state()
+        self.get_logger().info(f"up: {base}/pose -> command_wrench, state {self.core.state.value}, "
+                               f"K_d {p.gains.kd_diag}, alpha {p.gains.alpha}")
+
+    # --- helpers ----------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _remember(self, t_s: float, stamp) -> None:
+        self._stamps[t_s] = stamp
+        if len(self._stamps) > 16:
+            del self._stamps[next(iter(self._stamps))]
+
+    def _on_params(self, p: ControllerParams) -> None:
+        self.core.set_params(p)          # atomic between two steps: callbacks are serialised
+        self.get_logger().info("parameters updated")
+
+    def _after(self) -> None:
+        """Log new supervisor transitions and republish the flight state."""
+        tr = self.core.supervisor.transitions
+        if len(tr) != self._n_transitions:
+            for t in tr[self._n_transitions:]:
+                log = self.get_logger().warning if ("failsafe" in t.reason or "EMERGENCY" in t.new) else \
+                    self.get_logger().info
+                log(f"{t.old} -> {t.new}: {t.reason}")
+            self._n_transitions = len(tr)
+            self._publish_state()
+
+    def _publish_state(self) -> None:
+        self.pub_state.publish(String(data=self.core.state.value))
+
+    def _publish(self, cmd: Command | None, t_in: float | None = None) -> None:
+        if cmd is not None:
+            m = WrenchStamped()
+            exact = self._stamps.get(cmd.stamp_s)
+            if exact is not None:
+                m.header.stamp = exact        # the pose's stamp, bit for bit (lockstep matches on it)
+            else:
+                _stamp(m.header.stamp, cmd.stamp_s)
+            m.header.frame_id = f"{self.params.value.rigid_body}/base_link"
+            m.wrench.force.z = float(cmd.thrust_n)
+            m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z = (float(v) for v in cmd.torque_flu)
+            self.pub_cmd.publish(m)
+            if t_in is not None:
+                self._proc_us.append((time.perf_counter() - t_in) * 1e6)
+                self._latencies.append(self._now() - cmd.stamp_s)
+            if cmd.output is not None and self.params.value.publish_internal_signals:
+                self._publish_signals(cmd)
+        self._after()
+
+    def _publish_signals(self, cmd: Command) -> None:
+        o = cmd.output
+        for pub, v in ((self.pub_sq, o.s_q), (self.pub_sigma, o.sigma), (self.pub_tau_a, o.tau_a),
+                       (self.pub_tau_p, o.tau_p)):
+            m = Vector3Stamped()
+            _stamp(m.header.stamp, cmd.stamp_s)
+            m.header.frame_id = "body_frd"
+            m.vector.x, m.vector.y, m.vector.z = v
+            pub.publish(m)
+        q = QuaternionStamped()
+        _stamp(q.header.stamp, cmd.stamp_s)
+        q.header.frame_id = "body_frd"
+        q.quaternion.w = o.q0e
+        q.quaternion.x, q.quaternion.y, q.quaternion.z = o.q_e
+        self.pub_qe.publish(q)
+        if cmd.ref_pos_enu is not None:
+            r = PoseStamped()
+            _stamp(r.header.stamp, cmd.stamp_s)
+            r.header.frame_id = self.params.value.input.world_frame_id
+            r.pose.position.x, r.pose.position.y, r.pose.position.z = cmd.ref_pos_enu
+            r.pose.orientation.w = 1.0
+            self.pub_ref.publish(r)
+
+    # --- callbacks --------------------------------------------------------------------------
+    def _on_pose(self, msg: PoseStamped) -> None:
+        t_in = time.perf_counter()
+        self._poses_window += 1
+        p, o = msg.pose.position, msg.pose.orientation
+        pose = PoseIn(_sec(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
+        self._remember(pose.stamp_s, msg.header.stamp)
+        self._publish(self.core.on_pose(pose, self._now()), t_in)
+
+    def _on_twist(self, msg: TwistStamped) -> None:
+        t_in = time.perf_counter()
+        v, w = msg.twist.linear, msg.twist.angular
+        tw = TwistIn(_sec(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
+        self._remember(tw.stamp_s, msg.header.stamp)
+        self._publish(self.core.on_twist(tw, self._now()), t_in)
+
+    def _on_watchdog(self) -> None:
+        self._publish(self.core.tick(self._now()))
+
+    def _trigger(self, name, fn):
+        def cb(request, response):
+            response.success, response.message = fn(self._now())
+            (self.get_logger().info if response.success else self.get_logger().warning)(
+                f"{name}: {'accepted' if response.success else 'refused'}: {response.message}")
+            self._after()
+            return response
+        return cb
+
+    def _on_estop(self, request, response):
+        (response.success, response.message), cmd = self.core.emergency_stop(self._now())
+        self._publish(cmd)      # motors off now, not at the next pose
+        self.get_logger().error("emergency_stop: motors off")
+        return response
+
+    def _on_command_pose(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        if msg.header.frame_id not in ("", self.params.value.input.world_frame_id):
+            self.core.refused_setpoints += 1
+            self.get_logger().warning(f"command_pose refused: frame_id {msg.header.frame_id!r}")
+            return
+        ok, why = self.core.set_pose_setpoint((p.x, p.y, p.z), self._now())
+        if not ok:
+            self.get_logger().warning(f"command_pose refused: {why}")
+
+    def _on_command_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        try:
+            times = [_sec(pt.time_from_start) for pt in msg.points]
+            pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
+                   for pt in msg.points]
+            vel = None
+            if all(pt.velocities for pt in msg.points):
+                vel = [(pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z)
+                       for pt in msg.points]
+            if not all(math.isfinite(v) for pt in pos for v in pt):
+                raise ValueError("non-finite point")
+            traj = Sampled(times, pos, vel)
+        except (IndexError, ValueError) as e:
+            self.core.refused_setpoints += 1
+            self.get_logger().warning(f"command_trajectory refused: {e}")
+            return
+        start = _sec(msg.header.stamp) or self._now()
+        ok, why = self.core.set_trajectory(traj, start, self._now())
+        if not ok:
+            self.get_logger().warning(f"command_trajectory refused: {why}")
+
+    def _publish_diagnostics(self) -> None:
+        c = self.core
+        now_w = time.monotonic()
+        rate = self._poses_window / max(1e-9, now_w - self._window_t0)
+        self._poses_window, self._window_t0 = 0, now_w
+        lat = sorted(self._latencies)
+        proc = sorted(self._proc_us)
+        self._latencies, self._proc_us = [], []
+
+        def pct(a, q):
+            return a[min(len(a) - 1, int(q * len(a)))] if a else math.nan
+        age = c.mocap_age_s(self._now())
+        st = DiagnosticStatus(name=f"{self.get_name()}: flight", hardware_id=self.params.value.rigid_body)
+        level = DiagnosticStatus.OK
+        msg = f"{c.state.value}, failsafe {c.supervisor.failsafe.value}"
+        if c.supervisor.failsafe.value != "NONE" or c.state.value == "EMERGENCY":
+            level = DiagnosticStatus.ERROR
+        elif c.input.counters.rejected_total:
+            level = DiagnosticStatus.WARN
+            msg += f", {c.input.counters.rejected_total} inputs rejected"
+        st.level, st.message = level, msg
+        kv = {"state": c.state.value, "failsafe": c.supervisor.failsafe.value, "reference": c.reference_name,
+              "pose_rate_hz_wall": f"{rate:.1f}", "mocap_age_s": f"{age:.3f}",
+              "latency_pose_to_command_p50_s": f"{pct(lat, 0.5):.4f}",
+              "latency_pose_to_command_max_s": f"{(lat[-1] if lat else math.nan):.4f}",
+              "processing_p50_us": f"{pct(proc, 0.5):.0f}", "processing_p99_us": f"{pct(proc, 0.99):.0f}",
+              "poses": str(c.input.counters.poses), "accepted": str(c.input.counters.accepted),
+              "commands": str(c.commands), "saturated": str(c.saturated),
+              "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs)}
+        for r, n in c.input.counters.rejected.items():
+            kv[f"rejected_{r}"] = str(n)
+        if c.supervisor.transitions:
+            t = c.supervisor.transitions[-1]
+            kv["last_transition"] = f"{t.old} -> {t.new}: {t.reason}"
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ControllerNode()
+        rclpy.spin(node)
+    except ConfigError as e:
+        print(f"sosm_controller: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
