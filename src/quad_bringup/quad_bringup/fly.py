@@ -91,6 +91,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         group.stop_all()
         signal.signal(signal.SIGTERM, old_term)
         rec = node.rec if node is not None else {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
+        extra = {"transitions": node.transitions, "diagnostics": node.diagnostics} if node is not None else {}
         if node is not None:
             node.destroy_node()
             import rclpy
@@ -99,7 +100,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     s = mission.summary()
     sim_t = s["duration_s"] if s["phases"] else 0.0
     s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
-             sim_mode=sim_p.mode, exit_codes={n: p.returncode for n, p in group.procs.items()})
+             sim_mode=sim_p.mode, exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
     s["plots"] = [str(p.name) for p in flight_plots.flight(rec, out, s["phases"])]
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
     with open(out / "recording.json", "w") as f:

@@ -12,6 +12,7 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Transform, Twist, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -26,6 +27,8 @@ from .mission import Action, Mission
 MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_QOS_50 = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
 
 
@@ -48,7 +51,8 @@ class MissionNode(Node):
         self.pub_traj = self.create_publisher(MultiDOFJointTrajectory, "command_trajectory", 10)
         self.state = "UNKNOWN"
         self.truth = None
-        self.last_mocap_t = -math.inf
+        self.last_mocap_t = -math.inf       # stamp of the newest pose seen on the mocap topic
+        self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50)
@@ -56,6 +60,10 @@ class MissionNode(Node):
         self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
         self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
         self.create_subscription(Float64MultiArray, f"/{sim_node}/motors", self._on_motors, 50)
+        self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, LATCHED_QOS_50)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.transitions: list[str] = []
         self.pending = 0
 
     def now_s(self) -> float:
@@ -71,12 +79,20 @@ class MissionNode(Node):
         self.truth = (p.x, p.y, p.z)
         self.rec["odom"].append((_sec(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
 
+    def _on_transition(self, m: String) -> None:
+        self.transitions.append(m.data)
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for st in m.status:
+            self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = _sec(m.header.stamp)
 
     def _on_cmd(self, m: WrenchStamped) -> None:
         w = m.wrench
-        self.rec["cmd"].append((_sec(m.header.stamp), w.force.z, w.torque.x, w.torque.y, w.torque.z))
+        self.last_command_t = _sec(m.header.stamp)
+        self.rec["cmd"].append((self.last_command_t, w.force.z, w.torque.x, w.torque.y, w.torque.z))
 
     def _on_ref(self, m: PoseStamped) -> None:
         p = m.pose.position
@@ -146,7 +162,9 @@ class MissionNode(Node):
             if now < next_t or self.truth is None:
                 continue
             next_t = now + step_s
-            mocap_ok = now - self.last_mocap_t < 0.1
+            # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
+            # here is not enough: its own subscription may not be matched yet).
+            mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
             for a in self.mission.step(now, self.state, self.truth, mocap_ok):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:

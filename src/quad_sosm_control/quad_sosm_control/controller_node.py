@@ -8,6 +8,8 @@ Topics (REP 103: world ENU, body FLU, SI):
   out  command_wrench       geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU,
                                                          stamp = stamp of the pose it was computed from
   out  flight_state         std_msgs/String (latched)     DISARMED, ARMED, TAKING_OFF, FLYING, ...
+  out  ~/transitions        std_msgs/String  every supervisor transition:
+                            "t=<s> <STATE>/<FAILSAFE> -> <STATE>/<FAILSAFE>: <reason>"
   out  ~/s_q ~/sigma ~/tau_a ~/tau_p   geometry_msgs/Vector3Stamped  (paper body frame A = FRD)
   out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
   out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
@@ -77,6 +79,9 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
         self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_transitions = self.create_publisher(String, "~/transitions", QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         if p.publish_internal_signals:
             self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
             self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
@@ -112,9 +117,13 @@ class ControllerNode(Node):
         tr = self.core.supervisor.transitions
         if len(tr) != self._n_transitions:
             for t in tr[self._n_transitions:]:
-                log = self.get_logger().warning if ("failsafe" in t.reason or "EMERGENCY" in t.new) else \
-                    self.get_logger().info
-                log(f"{t.old} -> {t.new}: {t.reason}")
+                text = f"{t.old} -> {t.new}: {t.reason}"
+                # rclpy fixes the severity of each call site: one call per severity.
+                if "failsafe" in t.reason or "EMERGENCY" in t.new:
+                    self.get_logger().warning(text)
+                else:
+                    self.get_logger().info(text)
+                self.pub_transitions.publish(String(data=f"t={t.t_s:.6f} {t.old} -> {t.new}: {t.reason}"))
             self._n_transitions = len(tr)
             self._publish_state()
 
@@ -185,8 +194,10 @@ class ControllerNode(Node):
     def _trigger(self, name, fn):
         def cb(request, response):
             response.success, response.message = fn(self._now())
-            (self.get_logger().info if response.success else self.get_logger().warning)(
-                f"{name}: {'accepted' if response.success else 'refused'}: {response.message}")
+            if response.success:
+                self.get_logger().info(f"{name}: accepted: {response.message}")
+            else:
+                self.get_logger().warning(f"{name}: refused: {response.message}")
             self._after()
             return response
         return cb

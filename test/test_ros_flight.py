@@ -1,0 +1,183 @@
+"""Real processes over real DDS (own ROS_DOMAIN_ID per test): the mission, the watchdog, bad input.
+
+Tolerances are the offline ones (test_flight_core): the DDS flight runs the same cores in lockstep,
+so it must fly the same, and it is also compared with the offline flight directly.
+"""
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import pytest
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from helpers import CONFIG, ctrl_params, mission_params, sim_params
+from quad_bringup.flight_offline import OfflineFlight
+from quad_bringup.processes import NodeSpec, ProcessGroup
+from ros_helpers import BEST_EFFORT, LATCHED, Probe, finite, new_domain_id, ros_env
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def fly_process(out, domain, config_dir=CONFIG):
+    return subprocess.Popen([sys.executable, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet",
+                             "--sim", str(config_dir / "paper_vehicle.yaml"), "--sim", str(config_dir / "sim_flight.yaml"),
+                             "--controller", str(config_dir / "controller_flight_75hz.yaml"),
+                             "--mission", str(config_dir / "mission.yaml")],
+                            env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def procs_using(path: str) -> list[str]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if pid.isdigit():
+            try:
+                cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if path in cmd:
+                found.append(f"{pid}: {cmd}")
+    return found
+
+
+@pytest.fixture(scope="module")
+def offline():
+    f = OfflineFlight(sim_params(), ctrl_params())
+    return {p["name"]: p for p in f.fly_mission(mission_params()).summary()["phases"]}
+
+
+def test_mission_over_dds_in_lockstep(tmp_path, offline):
+    cfg = tmp_path / "config"
+    shutil.copytree(CONFIG, cfg)           # a unique path: lets us look for left-over processes
+    out = tmp_path / "flight"
+    p = fly_process(out, new_domain_id(), cfg)
+    stdout, stderr = p.communicate(timeout=280)
+    assert p.returncode == 0, stdout + stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["result"] == "success"
+    ph = {x["name"]: x for x in s["phases"]}
+    assert ph["hover"]["rms_m"] < 0.03
+    for name in ("waypoint_1", "waypoint_2", "waypoint_3", "waypoint_4", "to_circle"):
+        assert ph[name]["final_m"] < 0.05, (name, ph[name])
+    assert ph["circle"]["rms_m"] < 0.30
+    # Same cores, same seeded sensor, lockstep: the DDS flight matches the offline one to ~1 cm
+    # (what differs is when the mission client, on /clock, sends each setpoint: a few ms).
+    for name in ("hover", "waypoint_1", "waypoint_3", "circle"):
+        assert ph[name]["rms_m"] == pytest.approx(offline[name]["rms_m"], abs=0.01), name
+    assert all(code is not None for code in s["exit_codes"].values())
+    assert not procs_using(str(cfg)), "processes left behind"
+    for f in ("path_3d.png", "position.png", "attitude.png", "commands_motors.png"):
+        assert (out / f).stat().st_size > 10000
+    rec = json.loads((out / "recording.json").read_text())
+    assert all(finite(*c[1:]) for c in rec["cmd"])
+    diag = s["diagnostics"]["sosm_controller: flight"]
+    assert int(diag["rejected_non_finite"]) == 0 and int(diag["accepted"]) > 3000
+    assert "mission: success" in stdout
+
+
+def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
+    """The sim stops publishing at t = 8 s (an outage window), the vehicle hovering at 1 m.
+    The controller must go LEVEL_HOLD, DESCEND, MOTORS_OFF at the configured ages of the last
+    sample (± one watchdog period and one sample period), and the vehicle end on the ground, motors
+    stopped, within 1 m of where it was (no attitude feedback: see test_flight_core)."""
+    domain = new_domain_id()
+    g = ProcessGroup(tmp_path / "logs", ros_env(domain))
+    g.start(NodeSpec("quad_sim", "quad_sim", [CONFIG / "paper_vehicle.yaml", CONFIG / "sim_flight.yaml"],
+                     {"mocap.outage_start_s": "8.0", "mocap.outage_duration_s": "1000.0"}))
+    g.start(NodeSpec("sosm_controller", "sosm_controller", [CONFIG / "controller_flight_75hz.yaml"],
+                     {"use_sim_time": "true"}))
+    probe = Probe(domain, use_sim_time=True)
+    try:
+        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT)
+        trans = probe.sub(String, "/sosm_controller/transitions", LATCHED)
+        odom = probe.sub(Odometry, "/quad_sim/odom", 10)
+        motors = probe.sub(Float64MultiArray, "/quad_sim/motors", 10)
+        probe.sub(Clock, "/clock", 10)
+        probe.spin_until(lambda: len(poses) > 5, 60, "motion capture")
+        assert probe.call(Trigger, "arm", Trigger.Request()).success
+        assert probe.call(Trigger, "takeoff", Trigger.Request()).success
+        probe.spin_until(lambda: any("FLYING/NONE: take-off height reached" in t.data for t in trans), 60, "FLYING")
+        probe.spin_until(lambda: any("MOTORS_OFF" in t.data for t in trans), 120, "motors off")
+        probe.spin(2.0)
+        last = max(p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses)
+        times = {}
+        for t in trans:
+            ts = float(t.data.split()[0][2:])
+            for stage in ("LEVEL_HOLD", "DESCEND", "MOTORS_OFF"):
+                if f"-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
+                    times.setdefault(stage, ts)
+        p = ctrl_params().supervisor
+        for stage, limit in (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s),
+                             ("MOTORS_OFF", p.motors_off_after_s)):
+            assert times[stage] - last == pytest.approx(limit, abs=0.01 + 1 / 75 + 1e-3), (stage, times, last)
+        z = odom[-1].pose.pose.position
+        assert abs(z.z) < 1e-6 and math.hypot(z.x, z.y) < 1.0
+        assert max(motors[-1].data) < 1e-3
+        assert any("DISARMED/MOTORS_OFF" in t.data for t in trans)
+    finally:
+        probe.close()
+        g.stop_all()
+
+
+def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
+    """While the mission flies, another publisher sends NaN poses, non-unit quaternions, old and
+    repeated stamps and a wrong frame_id on the mocap topics. The controller must reject and count
+    each, never publish a non-finite command, and the mission must still succeed."""
+    domain = new_domain_id()
+    out = tmp_path / "flight"
+    fly = fly_process(out, domain)
+    probe = Probe(domain, "saboteur", use_sim_time=True)
+    sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0}
+    try:
+        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
+        state = probe.sub(String, "/flight_state", LATCHED)
+        pub = probe.node.create_publisher(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT)
+        tw_pub = probe.node.create_publisher(TwistStamped, "/vrpn_mocap/quad/twist", BEST_EFFORT)
+        probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
+        probe.spin(2.0)
+        for k in range(40):
+            probe.spin(0.05)
+            if not poses:
+                continue
+            good = poses[-1]
+            kind = list(sent)[k % 5]
+            m = PoseStamped()
+            m.header.frame_id = "world"
+            m.header.stamp = good.header.stamp
+            m.pose = good.pose
+            if kind == "non_finite":
+                m.pose.position.x = float("nan")
+            elif kind == "bad_quaternion":
+                m.pose.orientation.w, m.pose.orientation.x = 2.0, 0.0
+            elif kind == "stale_stamp":
+                m.header.stamp.sec = max(0, good.header.stamp.sec - 2)
+            elif kind == "wrong_frame":
+                m.header.frame_id = "map"
+            # repeated_stamp: an exact copy of the last pose
+            pub.publish(m)
+            t = TwistStamped()
+            t.header = m.header
+            t.twist.linear.x = float("nan") if kind == "non_finite" else 0.0
+            tw_pub.publish(t)
+            sent[kind] += 1
+    finally:
+        probe.close()
+    stdout, stderr = fly.communicate(timeout=280)
+    assert fly.returncode == 0, stdout + stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["result"] == "success"
+    diag = s["diagnostics"]["sosm_controller: flight"]
+    for kind, n in sent.items():
+        assert n > 0
+        # Best effort on localhost: nearly all arrive; a repeated stamp may arrive before the
+        # original and then counts the original as repeated instead - either way it is rejected.
+        assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
+    rec = json.loads((out / "recording.json").read_text())
+    assert rec["cmd"] and all(finite(*c[1:]) for c in rec["cmd"])
