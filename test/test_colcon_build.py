@@ -2,6 +2,7 @@
 install/<pkg>/lib/<pkg>/ with --ros-args --params-file, as `ros2 run` starts them."""
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -32,6 +33,8 @@ def test_every_package_is_installed_with_its_ament_index_marker(workspace):
     for pkg in PACKAGES:
         assert (workspace / "install" / pkg / "share" / "ament_index" / "resource_index" / "packages" / pkg).exists()
         assert (workspace / "install" / pkg / "share" / pkg / "package.xml").exists()
+    for launch in ("sim_flight.launch.py", "controller.launch.py"):
+        assert (workspace / "install" / "quad_bringup" / "share" / "quad_bringup" / "launch" / launch).exists()
     for pkg, exe in (("quad_sim_node", "quad_sim"), ("quad_sosm_control", "sosm_controller"),
                      ("quad_bringup", "quadfly")):
         assert os.access(workspace / "install" / pkg / "lib" / pkg / exe, os.X_OK), exe
@@ -60,11 +63,35 @@ def test_installed_executables_come_up_with_params_files(workspace):
     finally:
         probe.close()
         for p in procs:
-            p.terminate()
+            p.send_signal(signal.SIGINT)        # what ros2 run / ros2 launch send on Ctrl-C
         for p in procs:
-            out = p.communicate(timeout=20)[0]
+            try:
+                out = p.communicate(timeout=20)[0]
+            except subprocess.TimeoutExpired:
+                p.kill()
+                out = p.communicate()[0]
+                pytest.fail(f"did not stop within 20 s of SIGINT: {out}")
             assert "Traceback" not in out, out
     # The installed code ran, not the source tree's: the module path says so.
     r = subprocess.run(["bash", "-c", f"source {inst}/setup.bash && {sys.executable} -c "
                         "'import quad_sim_node; print(quad_sim_node.__file__)'"], capture_output=True, text=True)
     assert str(inst) in r.stdout, r.stdout + r.stderr
+
+
+def test_launch_files_name_real_executables_and_params_files():
+    """`launch` is not on PyPI, so the launch files cannot run here; check what they refer to instead."""
+    import ast
+    import re
+    entry_points = {}
+    for pkg in PACKAGES:
+        for m in re.finditer(r"'(\w+) = ", (ROOT / "src" / pkg / "setup.py").read_text()):
+            entry_points.setdefault(pkg, set()).add(m.group(1))
+    for f in (ROOT / "src" / "quad_bringup" / "launch").glob("*.launch.py"):
+        tree = ast.parse(f.read_text())
+        nodes = [c for c in ast.walk(tree) if isinstance(c, ast.Call) and getattr(c.func, "id", "") == "Node"]
+        assert nodes, f
+        for n in nodes:
+            kw = {k.arg: k.value.value for k in n.keywords if isinstance(k.value, ast.Constant)}
+            assert kw["executable"] in entry_points[kw["package"]], (f, kw)
+        for s in re.findall(r'"(\w+\.yaml)"', f.read_text()):
+            assert (CONFIG / s).exists(), (f, s)

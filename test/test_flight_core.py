@@ -218,3 +218,31 @@ def test_offline_watchdog_brings_the_vehicle_down_with_motors_off():
     assert f.core.state is FlightState.DISARMED and f.sim.plant.on_ground
     assert f.sim.motors.thrust_n == pytest.approx([0.0] * 4, abs=1e-6)
     assert math.hypot(s.pos_w[0], s.pos_w[1]) < 1.0
+
+
+def test_offline_mission_with_velocities_estimated_from_poses():
+    """Many mocap servers send poses only: the same mission with velocity_source = pose_difference.
+    Same tolerances as with the twist (the estimate lags by ~one filter constant, 20 ms)."""
+    cp = ctrl_params()
+    cp = dataclasses.replace(cp, input=dataclasses.replace(cp.input, velocity_source="pose_difference"))
+    f = OfflineFlight(sim_params(), cp)
+    s = f.fly_mission(mission_params()).summary()
+    assert s["result"] == "success", s["reason"]
+    ph = {p["name"]: p for p in s["phases"]}
+    assert ph["hover"]["rms_m"] < 0.03 and ph["circle"]["rms_m"] < 0.30
+    for name in ("waypoint_1", "waypoint_2", "waypoint_3", "waypoint_4"):
+        assert ph[name]["final_m"] < 0.05, (name, ph[name])
+
+
+def test_builtin_waypoints_start_when_take_off_completes():
+    cp = ctrl_params()
+    cp = dataclasses.replace(cp, trajectory=dataclasses.replace(cp.trajectory, type="waypoints"))
+    f = OfflineFlight(sim_params(), cp)
+    f.run_until(0.5)
+    f.core.arm(f.sim.t_s)
+    f.core.takeoff(f.sim.t_s)
+    f.run_until(30.0)
+    assert f.core.reference_name == "waypoints"
+    wps = cp.trajectory.waypoints_enu_m
+    # 4 waypoints x 4 s after a ~3.6 s take-off: at 30 s it holds the last one.
+    assert f.sim.state.pos_w == pytest.approx(tuple(wps[-3:]), abs=0.05)

@@ -51,3 +51,52 @@ def print_sim(res: dict) -> None:
           f"{res['closed_loop_1khz_sim_s_per_wall_s']:.1f} simulated s per wall s")
     print(f"  controller step (eqs. 7-20, 38, 44): {res['controller_step_us']:.2f} µs")
     print(f"  plant RK4 step (1 ms):               {res['plant_rk4_step_us']:.2f} µs")
+
+
+def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
+    """Pose-to-command latency through a running controller node (over DDS on this host), and the
+    speed of the lockstep mission (`quadfly fly`)."""
+    import os
+    import random
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import config, fly
+    from .processes import NodeSpec, ProcessGroup
+
+    d = config.config_dir()
+    env = fly.ros_env(random.randint(100, 199))
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    res: dict = {"python": platform.python_version(), "machine": platform.machine()}
+    with tempfile.TemporaryDirectory() as tmp:
+        group = ProcessGroup(Path(tmp) / "logs", env)
+        group.start(NodeSpec("sosm_controller", "sosm_controller", [d / "controller_flight_75hz.yaml"]))
+        import rclpy
+        from .bringup_node import LatencyProbe
+        rclpy.init(args=[])
+        probe = LatencyProbe("quad", 75.0)
+        try:
+            lat = np.array(probe.measure(samples)) * 1e3
+        finally:
+            probe.destroy_node()
+            rclpy.try_shutdown()
+            group.stop_all()
+        res.update(latency_samples=int(len(lat)), latency_p50_ms=float(np.percentile(lat, 50)),
+                   latency_p99_ms=float(np.percentile(lat, 99)), latency_max_ms=float(lat.max()))
+        if fly_mission:
+            s = fly.fly(Path(tmp) / "fly", [d / "paper_vehicle.yaml", d / "sim_flight.yaml"],
+                        [d / "controller_flight_75hz.yaml"], d / "mission.yaml", progress=False)
+            res.update(mission_result=s["result"], mission_sim_s=s["duration_s"], mission_wall_s=s["wall_s"],
+                       lockstep_sim_s_per_wall_s=s["sim_s_per_wall_s"])
+    return res
+
+
+def print_ros(res: dict) -> None:
+    print(f"quadfly bench ros  (Python {res['python']}, {res['machine']})")
+    print(f"  pose -> command_wrench through sosm_controller, 75 Hz, {res['latency_samples']} samples: "
+          f"p50 {res['latency_p50_ms']:.2f} ms, p99 {res['latency_p99_ms']:.2f} ms, max {res['latency_max_ms']:.2f} ms")
+    if "lockstep_sim_s_per_wall_s" in res:
+        print(f"  lockstep mission ({res['mission_result']}): {res['mission_sim_s']:.1f} s simulated in "
+              f"{res['mission_wall_s']:.1f} s wall = {res['lockstep_sim_s_per_wall_s']:.2f} simulated s per wall s")

@@ -69,8 +69,12 @@ def _gains(args) -> int:
 
 def _bench(args) -> int:
     from . import bench
-    res = bench.bench_sim(args.seconds)
-    bench.print_sim(res)
+    if args.bench_cmd == "ros":
+        res = bench.bench_ros(args.samples, not args.no_mission)
+        bench.print_ros(res)
+    else:
+        res = bench.bench_sim(args.seconds)
+        bench.print_sim(res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0
@@ -126,6 +130,11 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = pb.add_subparsers(dest="bench_cmd", required=True)
     s = bsub.add_parser("sim", help="simulated s per wall s of the 1 kHz loop, µs per controller step")
     s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (default 20)")
+    s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("ros", help="pose->command latency through the controller node; lockstep mission speed")
+    s.add_argument("--samples", type=int, default=1500, help="latency samples at 75 Hz (default 1500, 20 s)")
+    s.add_argument("--no-mission", action="store_true", help="skip the lockstep mission")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     return p

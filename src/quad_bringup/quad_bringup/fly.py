@@ -67,7 +67,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
         import rclpy   # after the environment is set: the domain is read at init
-        from .mission_node import MissionNode
+        from .bringup_node import MissionNode
         rclpy.init(args=[])
         node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
         why = node.wait_ready(60.0)

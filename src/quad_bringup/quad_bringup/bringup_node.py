@@ -1,5 +1,8 @@
-"""ROS 2 client that flies a ``Mission`` through the controller's services and setpoint topics and
-records what happened. The only file of quad_bringup that touches rclpy.
+"""ROS 2 clients of the suite, the only file of quad_bringup that touches rclpy and messages:
+
+* ``MissionNode`` flies a ``Mission`` through the controller's services and setpoint topics and
+  records what happened;
+* ``LatencyProbe`` measures pose-to-command latency through a running controller node.
 
 It runs on the simulator's /clock in lockstep (``use_sim_time``), so its phases are timed in
 simulated seconds, like the vehicle.
@@ -13,7 +16,7 @@ import time
 import rclpy
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, Transform, Twist, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -39,6 +42,60 @@ def _sec(stamp) -> float:
 def _duration(t_s: float) -> Duration:
     ns = int(round(t_s * 1e9))
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class LatencyProbe(Node):
+    """Publishes pose+twist at ``rate_hz`` (wall clock) like vrpn_mocap and times each command_wrench
+    that carries the stamp of one of them: latency = receipt - publication, on this process's clock."""
+
+    def __init__(self, rigid_body: str, rate_hz: float):
+        super().__init__("quadfly_latency_probe")
+        base = f"/vrpn_mocap/{rigid_body}"
+        self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
+        self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
+        self.clients_ = {n: self.create_client(Trigger, n) for n in ("arm", "takeoff")}
+        self.sent: dict[tuple[int, int], float] = {}
+        self.latencies_s: list[float] = []
+        self.state = "UNKNOWN"
+        self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
+        self.create_timer(1.0 / rate_hz, self._publish)
+
+    def _on_state(self, m: String) -> None:
+        self.state = m.data
+
+    def _publish(self) -> None:
+        stamp = self.get_clock().now().to_msg()
+        p = PoseStamped()
+        p.header.stamp, p.header.frame_id = stamp, "world"
+        p.pose.orientation.w = 1.0
+        t = TwistStamped()
+        t.header = p.header
+        self.sent[(stamp.sec, stamp.nanosec)] = time.perf_counter()
+        self.pub_pose.publish(p)
+        self.pub_twist.publish(t)
+
+    def _on_cmd(self, m: WrenchStamped) -> None:
+        t0 = self.sent.pop((m.header.stamp.sec, m.header.stamp.nanosec), None)
+        if t0 is not None:
+            self.latencies_s.append(time.perf_counter() - t0)
+
+    def measure(self, samples: int, timeout_s: float = 120.0) -> list[float]:
+        """Arm and take off (so that the full SOSM step runs), then collect ``samples`` latencies."""
+        end = time.monotonic() + timeout_s
+        while not all(c.service_is_ready() for c in self.clients_.values()) or self.state == "UNKNOWN":
+            rclpy.spin_once(self, timeout_sec=0.05)
+            if time.monotonic() > end:
+                raise TimeoutError("controller not ready")
+        for name in ("arm", "takeoff"):
+            rclpy.spin_once(self, timeout_sec=0.5)
+            fut = self.clients_[name].call_async(Trigger.Request())
+            while not fut.done():
+                rclpy.spin_once(self, timeout_sec=0.05)
+        self.latencies_s.clear()
+        while len(self.latencies_s) < samples and time.monotonic() < end:
+            rclpy.spin_once(self, timeout_sec=0.05)
+        return list(self.latencies_s)
 
 
 class MissionNode(Node):
