@@ -67,10 +67,14 @@ def test_mission_over_dds_in_lockstep(tmp_path, offline):
     for name in ("waypoint_1", "waypoint_2", "waypoint_3", "waypoint_4", "to_circle"):
         assert ph[name]["final_m"] < 0.05, (name, ph[name])
     assert ph["circle"]["rms_m"] < 0.30
-    # Same cores, same seeded sensor, lockstep: the DDS flight matches the offline one to ~1 cm
-    # (what differs is when the mission client, on /clock, sends each setpoint: a few ms).
-    for name in ("hover", "waypoint_1", "waypoint_3", "circle"):
+    # Same cores, same seeded sensor, lockstep: the DDS flight matches the offline one to ~1 cm where
+    # the reference is smooth or settled. What differs is when the mission client, on /clock, sends
+    # each setpoint (a few ms to tens of ms under load), which moves the RMS over a 1 m step by a
+    # few cm, so steps are compared by their settled error.
+    for name in ("hover", "circle"):
         assert ph[name]["rms_m"] == pytest.approx(offline[name]["rms_m"], abs=0.01), name
+    for name in ("waypoint_1", "waypoint_2", "waypoint_3", "waypoint_4"):
+        assert ph[name]["final_m"] == pytest.approx(offline[name]["final_m"], abs=0.01), name
     assert all(code is not None for code in s["exit_codes"].values())
     assert not procs_using(str(cfg)), "processes left behind"
     for f in ("path_3d.png", "position.png", "attitude.png", "commands_motors.png"):
