@@ -33,6 +33,37 @@ quad_sim:
       outage_duration_s: 0.0
       twist_angular_frame: body
       seed: 1
+    actuator_input: wrench        # wrench: command_wrench -> the vehicle's mixer | mavlink: the PWM stage (HIL)
+    # Emulated onboard PWM stage (actuator_input: mavlink). Its ESC/rotor curve is the vehicle's *true*
+    # one; the bridge has its own calibration (config/bridge.yaml), a little off, as in reality.
+    stage:
+      hold_s: 0.1                 # link loss: keep the last pulses...
+      ramp_end_s: 0.5             # ...then ramp thrust to zero by 0.5 s, then disarm (latched)
+      heartbeat_period_s: 1.0
+      telemetry_period_s: 0.1
+      actuator_torque_max_nm: [0.5, 0.5, 0.1]
+      actuator_thrust_max_n: 12.42
+      curve:
+        pwm_min_us: 1000.0
+        pwm_max_us: 2000.0
+        deadband_us: [1050.0, 1050.0, 1050.0, 1050.0]
+        coeff_a_n: [2.205, 2.18, 2.23, 2.20]
+        coeff_b_n: [0.85, 0.85, 0.85, 0.85]
+        coeff_c_n: [0.05, 0.05, 0.05, 0.05]
+    stage_link:
+      transport: udp
+      udp_local: 127.0.0.1:14660
+      udp_remote: ''
+      serial_device: ''
+      baud: 57600
+      capacity_bytes_per_s: 5760.0
+      key_file: ''
+      require_signed: false
+      link_id: 2
+      system_id: 1
+      component_id: 1
+      target_system: 255
+      target_component: 190
     disturbances:
       force_w_n: [0.0, 0.0, 0.0]
       torque_b_nm: [0.0, 0.0, 0.0]

@@ -21,7 +21,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-
+            'quad_bridge = quad_bridge.bridge_node:main',
+            'quad_link_shaper = quad_bridge.shaper:main',
         ],
     },
 )

@@ -44,11 +44,24 @@ def _fly(args) -> int:
     d = config.config_dir()
     sim_files = args.sim or [d / "paper_vehicle.yaml", d / "sim_flight.yaml"]
     ctrl_files = args.controller or [d / "controller_flight_75hz.yaml"]
+    hil = None
+    if args.hil:
+        hil = fly.HilSpec(link=args.link, baud=args.baud, loss=args.loss, latency_s=args.latency,
+                          jitter_s=args.jitter, corruption=args.corruption, garbage_per_s=args.garbage,
+                          shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding)
     s = fly.fly(Path(args.out), sim_files, ctrl_files, args.mission or d / "mission.yaml", args.domain_id,
-                args.timeout, progress=not args.quiet)
+                args.timeout, progress=not args.quiet, hil=hil, key_file=Path(args.key_file) if args.key_file else None)
     fly.print_summary(s)
     print(f"summary.json, plots and logs in {args.out}/", file=sys.stderr)
     return 0 if s["result"] == "success" else 1
+
+
+def _keygen(args) -> int:
+    from quad_bridge.mavlink_link import write_key_file
+    write_key_file(args.file)
+    print(f"wrote {args.file} (mode 600); give the same file to quad_bridge (link.key_file) and to the "
+          f"vehicle's stage", file=sys.stderr)
+    return 0
 
 
 def _gains(args) -> int:
@@ -95,7 +108,25 @@ def build_parser() -> argparse.ArgumentParser:
                     "else a random one in 100-199)")
     pf.add_argument("--timeout", type=float, default=600.0, help="wall-time limit of the mission [s]")
     pf.add_argument("--quiet", action="store_true")
+    h = pf.add_argument_group("hardware in the loop (--hil): controller -> bridge -> MAVLink -> onboard stage -> sim")
+    h.add_argument("--hil", action="store_true", help="fly through the bridge, a real MAVLink link and the emulated "
+                   "onboard PWM stage (the sim in real time)")
+    h.add_argument("--link", choices=("udp", "serial"), default="udp", help="udp, or a pty serial pair via the shaper")
+    h.add_argument("--baud", type=int, default=57600, help="serial: baud rate the shaper imposes")
+    h.add_argument("--loss", type=float, default=0.0, help="shaper: probability a frame is lost")
+    h.add_argument("--latency", type=float, default=0.0, help="shaper: one-way latency [s]")
+    h.add_argument("--jitter", type=float, default=0.0, help="shaper: extra latency in [0, jitter] [s]")
+    h.add_argument("--corruption", type=float, default=0.0, help="shaper: probability a frame has a bit flipped")
+    h.add_argument("--garbage", type=float, default=0.0, help="shaper: garbage bursts per second")
+    h.add_argument("--no-shaper", action="store_true", help="udp: bridge straight to the stage")
+    h.add_argument("--bridge", action="append", help="params file(s) of quad_bridge (default config/bridge.yaml)")
+    h.add_argument("--encoding", choices=("pwm", "actuator_controls"), default="pwm")
+    h.add_argument("--key-file", help="signing key file (default: a new one in the output directory)")
     pf.set_defaults(func=_fly)
+
+    pk = sub.add_parser("keygen", help="write a new 32-byte MAVLink 2 signing key file (mode 600)")
+    pk.add_argument("file")
+    pk.set_defaults(func=_keygen)
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)
@@ -144,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ConfigError, FileNotFoundError) as e:
+    except (ConfigError, FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"quadfly: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

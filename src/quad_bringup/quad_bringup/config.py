@@ -23,6 +23,7 @@ SIM_NODE = "quad_sim"
 CONTROLLER_NODE = "sosm_controller"
 PAPER_SECTION = "quadfly_paper"
 MISSION_SECTION = "quadfly_mission"
+BRIDGE_NODE = "quad_bridge"
 
 
 def config_dir() -> Path:
@@ -89,3 +90,8 @@ def load_controller(paths) -> ControllerParams:
 def load_mission(paths):
     from .mission import MissionParams
     return from_params(MissionParams, node_params(paths, MISSION_SECTION), source=f"{paths} [{MISSION_SECTION}]")
+
+
+def load_bridge(paths):
+    from quad_bridge.bridge import BridgeParams
+    return from_params(BridgeParams, node_params(paths, BRIDGE_NODE), source=f"{paths} [{BRIDGE_NODE}]")

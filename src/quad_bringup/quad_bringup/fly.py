@@ -7,15 +7,17 @@ import json
 import os
 import random
 import signal
+import socket
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from quad_common.config import ConfigError
 
 from . import config, flight_plots
 from .mission import Mission
-from .processes import NodeSpec, ProcessGroup
+from .processes import NodeSpec, ProcessGroup, executable
 
 
 def _say(msg: str) -> None:
@@ -42,17 +44,93 @@ def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_o
             NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params)]
 
 
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@dataclass(frozen=True)
+class HilSpec:
+    """Hardware in the loop: controller -> bridge -> MAVLink -> [shaper] -> onboard stage -> sim."""
+
+    link: str = "udp"              # udp | serial (a pty pair through the shaper, at ``baud``)
+    baud: int = 57600
+    loss: float = 0.0
+    latency_s: float = 0.0
+    jitter_s: float = 0.0
+    corruption: float = 0.0
+    garbage_per_s: float = 0.0
+    shaper: bool = True            # udp may go direct; serial always needs the shaper (it makes the ptys)
+    bridge_files: tuple = ()
+    encoding: str = "pwm"
+
+
+def start_hil(group: ProcessGroup, out: Path, hil: HilSpec, key_file: Path) -> tuple[dict, dict]:
+    """Start the shaper (if any); return the -p overrides of the bridge and of the sim's stage."""
+    bridge, stage = {"link.key_file": str(key_file), "link.require_signed": "true", "encoding": hil.encoding}, {
+        "stage_link.key_file": str(key_file), "stage_link.require_signed": "true"}
+    shaper_args = ["--baud", str(hil.baud if hil.link == "serial" else 0), "--latency", str(hil.latency_s),
+                   "--jitter", str(hil.jitter_s), "--loss", str(hil.loss), "--corruption", str(hil.corruption),
+                   "--garbage", str(hil.garbage_per_s)]
+    ready = out / "shaper.ready"
+    if ready.exists():
+        ready.unlink()
+    if hil.link == "udp":
+        p_bridge, p_stage = free_udp_port(), free_udp_port()
+        bridge.update({"link.transport": "udp", "link.udp_local": f"127.0.0.1:{p_bridge}"})
+        stage.update({"stage_link.transport": "udp", "stage_link.udp_local": f"127.0.0.1:{p_stage}",
+                      "stage_link.udp_remote": "''"})
+        if hil.shaper:
+            pa, pb = free_udp_port(), free_udp_port()
+            group.start_argv("shaper", [executable("quad_link_shaper"), "udp", "--a-port", str(pa), "--b-port", str(pb),
+                                        "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args])
+            bridge["link.udp_remote"] = f"127.0.0.1:{pa}"
+        else:
+            bridge["link.udp_remote"] = f"127.0.0.1:{p_stage}"
+    else:
+        a, b = out / "tty_bridge", out / "tty_vehicle"
+        group.start_argv("shaper", [executable("quad_link_shaper"), "pty", "--link-a", str(a), "--link-b", str(b),
+                                    "--ready-file", str(ready), *shaper_args])
+        bridge.update({"link.transport": "serial", "link.serial_device": str(a), "link.baud": str(hil.baud)})
+        stage.update({"stage_link.transport": "serial", "stage_link.serial_device": str(b),
+                      "stage_link.baud": str(hil.baud)})
+    if "shaper" in group.procs:
+        end = time.monotonic() + 20.0
+        while not ready.exists():
+            if time.monotonic() > end or group.dead():
+                raise RuntimeError(f"link shaper did not start:\n{group.log_tail('shaper')}")
+            time.sleep(0.05)
+    return bridge, stage
+
+
 def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = None,
-        wall_timeout_s: float = 600.0, ctrl_overrides=None, sim_overrides=None, progress: bool = True) -> dict:
+        wall_timeout_s: float = 600.0, ctrl_overrides=None, sim_overrides=None, progress: bool = True,
+        hil: HilSpec | None = None, key_file: Path | None = None, on_flying=None) -> dict:
+    """``on_flying(group, node)``: called once when the controller reports FLYING (tests inject faults)."""
     out.mkdir(parents=True, exist_ok=True)
+    sim_overrides = dict(sim_overrides or {})
+    if hil is not None:
+        d = config.config_dir()
+        sim_files = list(sim_files) + [d / "sim_hil.yaml"]
     # Validate every file before anything starts: a bad value is reported here, by file and name.
-    sim_p = config.load_sim_node(sim_files)
+    sim_p = config.load_sim_node(sim_files) if hil is None else None
+    if hil is not None:
+        bridge_files = list(hil.bridge_files) or [config.config_dir() / "bridge.yaml"]
+        config.load_bridge(bridge_files)
+        from quad_bridge.mavlink_link import write_key_file
+        if key_file is None:
+            key_file = out / "link.key"
+            write_key_file(key_file)
+        sim_p = config.load_sim_node(sim_files)
     ctrl_p = config.load_controller(ctrl_files)
     mission_p = config.load_mission(mission_file)
     if abs(mission_p.takeoff_height_m - ctrl_p.supervisor.takeoff_height_m) > 1e-9:
         raise ConfigError(f"{mission_file}: takeoff_height_m = {mission_p.takeoff_height_m} differs from the "
                           f"controller's supervisor.takeoff_height_m = {ctrl_p.supervisor.takeoff_height_m}")
-    lockstep = sim_p.mode == "lockstep"
+    lockstep = sim_p.mode == "lockstep" and hil is None
     env = ros_env(domain_id)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     _say(f"[fly] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
@@ -64,8 +142,14 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     node = None
     wall0 = time.monotonic()
     try:
+        bridge_over = {}
+        if hil is not None:
+            bridge_over, stage_over = start_hil(group, out, hil, key_file)
+            sim_overrides.update(stage_over)
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
+        if hil is not None:
+            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over))
         import rclpy   # after the environment is set: the domain is read at init
         from .bringup_node import MissionNode
         rclpy.init(args=[])
@@ -77,9 +161,16 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if why:
             mission.failed = why
         else:
+            flying = []
+
             def report(t, phase):
+                if on_flying is not None and not flying and node.state == "FLYING":
+                    flying.append(t)
+                    on_flying(group, node)
                 if progress:
-                    _say(f"[fly] t = {t:7.2f} s sim, {time.monotonic() - wall0:6.1f} s wall: {phase}")
+                    t_rel = t - (mission.phases[0].start_s if mission.phases else t)
+                    _say(f"[fly] t = {t_rel:7.2f} s {'sim' if lockstep else 'ROS time'}, "
+                         f"{time.monotonic() - wall0:6.1f} s wall: {phase}")
                 d = group.dead()
                 if d:
                     mission.failed = "node(s) exited: " + ", ".join(f"{n} (code {c})" for n, c in d.items())
@@ -100,7 +191,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     s = mission.summary()
     sim_t = s["duration_s"] if s["phases"] else 0.0
     s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
-             sim_mode=sim_p.mode, exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
+             sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
     s["plots"] = [str(p.name) for p in flight_plots.flight(rec, out, s["phases"])]
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
     with open(out / "recording.json", "w") as f:
@@ -111,7 +202,9 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
 def print_summary(s: dict) -> None:
     print(f"mission: {s['result']}" + (f" ({s['reason']})" if s["reason"] else ""))
     print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}")
+    t0 = s["phases"][0]["start_s"] if s["phases"] else 0.0
     for ph in s["phases"]:
+        ph = dict(ph, start_s=ph["start_s"] - t0)
         if "rms_m" in ph:
             print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {ph['rms_m']:8.3f} "
                   f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}")

@@ -36,6 +36,7 @@ from quad_common.config import ConfigError, param_names
 from quad_common.params_node import NodeParams
 
 from .disturbances import Disturbances
+from .pwm_stage import PwmStage
 from .simulator import SimNodeParams, Simulator
 
 MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -75,7 +76,15 @@ class SimNode(Node):
         self.commands = 0
         self._next_odom = 0.0
         self._wall0 = time.monotonic()
+        self._stage_frames = 0
         self.create_timer(1.0, self._publish_diagnostics)
+        self.stage = None
+        if p.actuator_input == "mavlink":
+            from quad_bridge.bridge_node import open_endpoint
+            from quad_bridge.mavlink_link import mavlink
+            self.stage = PwmStage(p.stage, open_endpoint(p.stage_link), self.sim.motors.wrench_to_motor_commands,
+                                  mavlink)
+            self.pub_stage = self.create_publisher(Float64MultiArray, "~/stage_pulses", 10)
         if not self.lockstep:
             self.create_timer(0.002, self._realtime_step)
         self.get_logger().info(f"up: {p.mode}, publishing {base}/pose at {p.mocap.rate_hz} Hz, "
@@ -88,6 +97,8 @@ class SimNode(Node):
         self.get_logger().info("parameters updated")
 
     def _on_command(self, msg: WrenchStamped) -> None:
+        if self.stage is not None:
+            return          # the motors listen to the onboard stage, not to the controller
         w = msg.wrench
         vals = (w.force.z, w.torque.x, w.torque.y, w.torque.z)
         if not all(math.isfinite(v) for v in vals):
@@ -177,6 +188,11 @@ class SimNode(Node):
     # --- realtime ---------------------------------------------------------------------------
     def _realtime_step(self) -> None:
         target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
+        if self.stage is not None:
+            self.sim.set_motor_commands(self.stage.step(self.sim.t_s))
+            if self.stage.counters.pulse_frames != self._stage_frames:
+                self._stage_frames = self.stage.counters.pulse_frames
+                self.pub_stage.publish(Float64MultiArray(data=list(self.stage.pulses_us)))
         samples = self.sim.advance_to(target)
         self.publish_truth()
         self.publish_samples(samples)
@@ -190,6 +206,14 @@ class SimNode(Node):
               "commands": str(self.commands), "stale_command_steps": str(s.stale_command_steps),
               "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
               "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground)}
+        if self.stage is not None:
+            g, ls = self.stage, self.stage.ep.stats
+            kv.update({"stage_state": g.state, "stage_armed": str(g.armed), "stage_pulses_us": str(g.pulses_us),
+                       "stage_frames_received": str(ls.frames_received), "stage_lost": str(ls.lost),
+                       "stage_failsafe_disarms": str(g.counters.failsafe_disarms),
+                       "stage_bad_pulses": str(g.counters.bad_pulses)})
+            for r, n in ls.rejected.items():
+                kv[f"stage_rejected_{r}"] = str(n)
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray(status=[st])
         _to_stamp(arr.header.stamp, self._epoch + s.t_s)

@@ -19,7 +19,10 @@ from .disturbances import DisturbanceParams, Disturbances
 from .mocap import MocapParams, MocapSample, MocapSensor
 from .motors import MotorParams, MotorSet
 from .rigid_body import PlantState, RigidBodyPlant
+from .pwm_stage import StageParams
 from .vehicle import PlantParams, VehicleParams
+
+from quad_bridge.bridge import LinkParams  # noqa: E402  (the link layer is shared, the physics is not)
 
 Vec3 = tuple[float, float, float]
 
@@ -132,3 +135,13 @@ class SimNodeParams(SimParams):
                                       "s", lo=0.001, hi=60.0)
     realtime_factor: float = param("realtime mode: simulated seconds per wall second", "", lo=0.01, hi=100.0)
     odom_rate_hz: float = param("rate of the ground-truth odometry", "Hz", lo=1.0, hi=1000.0)
+    actuator_input: str = param("'wrench': command_wrench drives the vehicle's mixer directly; 'mavlink': the "
+                                "emulated onboard PWM stage receives the bridge's MAVLink (realtime only)",
+                                choices=("wrench", "mavlink"))
+    stage: StageParams
+    stage_link: LinkParams
+
+    def _validate(self) -> None:
+        super()._validate()
+        if self.actuator_input == "mavlink" and self.mode != "realtime":
+            self._fail("actuator_input", "mavlink needs mode realtime: the link runs on the wall clock")

@@ -1,0 +1,198 @@
+"""The bridge core: the controller's body wrench and flight state in, MAVLink frames toward the
+onboard PWM stage out. No ROS imports; the node calls ``on_command``, ``on_flight_state``, ``tick``.
+
+Rules (DESIGN §5):
+* one frame per command, the newest only, sent at once; never a queue, never a resend;
+* a command older than ``command_timeout_s`` is never sent (nor extrapolated): the stage's own
+  link-loss failsafe takes over;
+* DISARMED or EMERGENCY from the controller: minimum pulses at once, then a DISARM command;
+  ARMED: an ARM command. Both as COMMAND_LONG, retried until COMMAND_ACK;
+* HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from quad_common.config import Validated, param
+
+from .mavlink_link import Endpoint, mavlink
+from .mixer import Mixer, MixerParams
+from .thrust_map import ThrustMap, ThrustMapParams
+
+Vec3 = tuple[float, float, float]
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+ARMED_STATES = ("ARMED", "TAKING_OFF", "FLYING", "LANDING")
+
+
+@dataclass(frozen=True)
+class LinkParams(Validated):
+    transport: str = param("udp or serial", choices=("udp", "serial"))
+    udp_local: str = param("udp: local address host:port to bind")
+    udp_remote: str = param("udp: the vehicle's address host:port (empty: reply to the last sender)")
+    serial_device: str = param("serial: device, e.g. /dev/ttyUSB0 (XBee) or a pty")
+    baud: int = param("serial: baud rate (8N1)", "bit/s", lo=1200, hi=4000000)
+    capacity_bytes_per_s: float = param("link capacity for the utilisation figure (serial: baud/10 is used "
+                                        "if larger; an XBee ZB really gives ~4400 B/s)", "B/s", lo=1.0)
+    key_file: str = param("file with the 32-byte MAVLink 2 signing key (mode 600); empty: no signing")
+    require_signed: bool = param("reject incoming frames that are not signed with the key")
+    link_id: int = param("MAVLink 2 signing link id of this side", "", lo=0, hi=255)
+    system_id: int = param("MAVLink system id of this side", "", lo=1, hi=255)
+    component_id: int = param("MAVLink component id of this side", "", lo=0, hi=255)
+    target_system: int = param("system id of the other side", "", lo=0, hi=255)
+    target_component: int = param("component id of the other side", "", lo=0, hi=255)
+
+
+@dataclass(frozen=True)
+class BridgeParams(Validated):
+    mixer: MixerParams
+    thrust_map: ThrustMapParams
+    link: LinkParams
+    encoding: str = param("'pwm': four pulse widths (RC_CHANNELS_OVERRIDE channels 1-4); 'actuator_controls': "
+                          "SET_ACTUATOR_CONTROL_TARGET group 0, for a stage that mixes onboard",
+                          choices=("pwm", "actuator_controls"))
+    command_timeout_s: float = param("a command older than this is never sent", "s", lo=0.0, lo_open=True, hi=1.0)
+    heartbeat_period_s: float = param("HEARTBEAT period", "s", lo=0.1, hi=10.0)
+    ack_timeout_s: float = param("resend ARM/DISARM when not acknowledged within this", "s", lo=0.01, hi=5.0)
+    ack_retries: int = param("how many times ARM/DISARM is sent at most", "", lo=1, hi=100)
+    actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) that maps to ±1", "N·m",
+                                         lo=0.0, lo_open=True)
+    actuator_thrust_max_n: float = param("actuator_controls: collective thrust that maps to 1", "N",
+                                         lo=0.0, lo_open=True)
+
+
+@dataclass
+class BridgeCounters:
+    commands: int = 0
+    sent: int = 0
+    stale_dropped: int = 0
+    busy_dropped: int = 0
+    non_finite: int = 0
+    saturated: int = 0
+    acks: int = 0
+    ack_failures: int = 0
+
+
+class Bridge:
+    def __init__(self, params: BridgeParams, endpoint: Endpoint):
+        self.params = params
+        self.ep = endpoint
+        self.mixer = Mixer(params.mixer)
+        self.map = ThrustMap(params.thrust_map)
+        self.counters = BridgeCounters()
+        self.flight_state = "DISARMED"
+        self.armed = False                      # what we have asked the stage for
+        self.stage_armed: bool | None = None    # what its heartbeat says
+        self.last_pulses_us: tuple[float, ...] = (params.thrust_map.pwm_min_us,) * 4
+        self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
+        self._next_heartbeat = -math.inf
+        self.messages_in: dict[str, int] = {}
+
+    # --- outgoing ---------------------------------------------------------------------------------
+    def min_pulses(self) -> tuple[float, ...]:
+        return (self.params.thrust_map.pwm_min_us,) * 4
+
+    def _send_pulses(self, pulses, now_s: float) -> bool:
+        p = self.params.link
+        ch = [int(round(u)) for u in pulses]
+        msg = mavlink.MAVLink_rc_channels_override_message(p.target_system, p.target_component,
+                                                           ch[0], ch[1], ch[2], ch[3], 0, 0, 0, 0)
+        ok = self.ep.send(msg, now_s, drop_if_busy=True)
+        if ok:
+            self.last_pulses_us = tuple(float(c) for c in ch)
+        return ok
+
+    def _send_controls(self, thrust_n: float, torque_flu: Vec3, now_s: float) -> bool:
+        p = self.params
+        tm = p.actuator_torque_max_nm
+        # PX4's group 0 convention: roll, pitch, yaw in FRD, normalised; throttle in [0, 1].
+        frd = (torque_flu[0], -torque_flu[1], -torque_flu[2])
+        ctl = [max(-1.0, min(1.0, v / m)) for v, m in zip(frd, tm)]
+        ctl.append(max(0.0, min(1.0, thrust_n / p.actuator_thrust_max_n)))
+        msg = mavlink.MAVLink_set_actuator_control_target_message(int(now_s * 1e6), 0, p.link.target_system,
+                                                                  p.link.target_component, ctl + [0.0] * 4)
+        return self.ep.send(msg, now_s, drop_if_busy=True)
+
+    def on_command(self, thrust_n: float, torque_flu: Vec3, stamp_s: float, now_s: float) -> bool:
+        """A new command_wrench: mixed, mapped, sent now, or dropped (stale, disarmed, busy)."""
+        c = self.counters
+        c.commands += 1
+        if not all(math.isfinite(v) for v in (thrust_n, *torque_flu, stamp_s)):
+            c.non_finite += 1
+            return False
+        if now_s - stamp_s > self.params.command_timeout_s:
+            c.stale_dropped += 1
+            return False
+        if self.flight_state in ("DISARMED", "EMERGENCY") or not self.armed:
+            return False
+        if self.params.encoding == "pwm":
+            mix = self.mixer.mix(thrust_n, torque_flu)
+            c.saturated += mix.saturated
+            pulses = [self.map.pulse_for(i, f) for i, f in enumerate(mix.thrust_n)]
+            ok = self._send_pulses(pulses, now_s)
+        else:
+            ok = self._send_controls(thrust_n, torque_flu, now_s)
+        if ok:
+            c.sent += 1
+        else:
+            c.busy_dropped += 1
+        return ok
+
+    def on_flight_state(self, state: str, now_s: float) -> None:
+        old = self.flight_state
+        self.flight_state = state
+        if state in ("DISARMED", "EMERGENCY"):
+            self._send_pulses(self.min_pulses(), now_s)     # at once, before anything else
+            if self.armed or old != state:
+                self.armed = False
+                self._command_arm(False, now_s)
+        elif state in ARMED_STATES and not self.armed:
+            # The latched state may skip ARMED (DISARMED -> TAKING_OFF): any armed state arms.
+            self.armed = True
+            self._command_arm(True, now_s)
+
+    def _command_arm(self, arm: bool, now_s: float) -> None:
+        self._pending_cmd = (int(arm), -math.inf, 0, now_s)
+        self._retry(now_s)
+
+    def _retry(self, now_s: float) -> None:
+        if self._pending_cmd is None:
+            return
+        arm, t_sent, tries, t0 = self._pending_cmd
+        p, lp = self.params, self.params.link
+        if now_s - t_sent < p.ack_timeout_s:
+            return
+        if tries >= p.ack_retries:
+            self.counters.ack_failures += 1
+            self._pending_cmd = None
+            return
+        msg = mavlink.MAVLink_command_long_message(lp.target_system, lp.target_component,
+                                                   MAV_CMD_COMPONENT_ARM_DISARM, tries, float(arm), 0, 0, 0, 0, 0, 0)
+        self.ep.send(msg, now_s)
+        self._pending_cmd = (arm, now_s, tries + 1, t0)
+
+    @property
+    def awaiting_ack(self) -> bool:
+        return self._pending_cmd is not None
+
+    # --- periodic -----------------------------------------------------------------------------------
+    def tick(self, now_s: float) -> None:
+        for m in self.ep.receive():
+            t = m.get_type()
+            self.messages_in[t] = self.messages_in.get(t, 0) + 1
+            if t == "HEARTBEAT":
+                self.ep.stats.last_heartbeat_s = now_s
+                self.stage_armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif t == "COMMAND_ACK" and m.command == MAV_CMD_COMPONENT_ARM_DISARM and self._pending_cmd:
+                if m.result == mavlink.MAV_RESULT_ACCEPTED:
+                    self.counters.acks += 1
+                    self._pending_cmd = None
+        self._retry(now_s)
+        if now_s >= self._next_heartbeat:
+            self._next_heartbeat = now_s + self.params.heartbeat_period_s
+            hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                   mavlink.MAV_STATE_ACTIVE, 3)
+            self.ep.send(hb, now_s)
+
+    def heartbeat_age_s(self, now_s: float) -> float:
+        return now_s - self.ep.stats.last_heartbeat_s

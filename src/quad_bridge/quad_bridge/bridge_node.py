@@ -1,0 +1,135 @@
+"""ROS 2 bridge node: command_wrench + flight_state in, signed MAVLink toward the vehicle out.
+The only file of quad_bridge that touches rclpy.
+
+  in   command_wrench   geometry_msgs/WrenchStamped (body FLU; stamp = pose stamp: its age decides)
+  in   flight_state     std_msgs/String (latched): DISARMED/EMERGENCY -> minimum pulses at once
+  out  ~/pulses         std_msgs/Float64MultiArray   the four pulse widths sent [µs]
+  out  /diagnostics     link statistics: frames, bytes/s, utilisation, loss, rejected, heartbeat age
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray, String
+
+from quad_common.config import ConfigError, param_names
+from quad_common.params_node import NodeParams
+
+from .bridge import Bridge, BridgeParams
+from .mavlink_link import Endpoint, KeyFileError, open_transport, read_key_file
+
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def open_endpoint(lp, require_signed: bool | None = None) -> Endpoint:
+    key = read_key_file(lp.key_file) if lp.key_file else None
+    if lp.require_signed and key is None:
+        raise KeyFileError("link.require_signed is true but link.key_file is empty")
+    tr = open_transport(lp.transport, udp_local=lp.udp_local, udp_remote=lp.udp_remote,
+                        serial_device=lp.serial_device, baud=lp.baud)
+    return Endpoint(tr, lp.system_id, lp.component_id, key, lp.link_id,
+                    lp.require_signed if require_signed is None else require_signed)
+
+
+class BridgeNode(Node):
+    def __init__(self):
+        super().__init__("quad_bridge")
+        self.params = NodeParams(self, BridgeParams, read_only=param_names(BridgeParams))
+        p = self.params.value
+        self.ep = open_endpoint(p.link)
+        self.bridge = Bridge(p, self.ep)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_QOS)
+        self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
+        self.pub_pulses = self.create_publisher(Float64MultiArray, "~/pulses", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(0.005, self._tick)
+        self.create_timer(1.0, self._diagnostics)
+        self._last_sent = 0
+        where = p.link.udp_remote if p.link.transport == "udp" else f"{p.link.serial_device} @ {p.link.baud}"
+        self.get_logger().info(f"up: {p.encoding} over {p.link.transport} to {where}, "
+                               f"signing {'on' if self.ep.verifier else 'OFF'}")
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_command(self, m: WrenchStamped) -> None:
+        w = m.wrench
+        stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        if self.bridge.on_command(w.force.z, (w.torque.x, w.torque.y, w.torque.z), stamp, self._now()):
+            self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
+
+    def _on_state(self, m: String) -> None:
+        old = self.bridge.flight_state
+        self.bridge.on_flight_state(m.data, self._now())
+        if m.data != old:
+            self.get_logger().info(f"flight state {old} -> {m.data}")
+            self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
+
+    def _tick(self) -> None:
+        self.bridge.tick(self._now())
+
+    def _diagnostics(self) -> None:
+        now = self._now()
+        b, st = self.bridge, self.ep.stats
+        p = self.params.value.link
+        cap = self.ep.transport.capacity_bytes_per_s
+        cap = p.capacity_bytes_per_s if not math.isfinite(cap) else min(cap, p.capacity_bytes_per_s)
+        rate = st.bytes_per_s(now)
+        hb = b.heartbeat_age_s(now)
+        level = DiagnosticStatus.OK
+        msg = f"{b.flight_state}, vehicle heartbeat {hb:.1f} s ago"
+        if hb > 3.0:
+            level, msg = DiagnosticStatus.ERROR, f"no vehicle heartbeat for {hb:.1f} s"
+        elif st.rejected or b.counters.stale_dropped:
+            level = DiagnosticStatus.WARN
+        kv = {"flight_state": b.flight_state, "stage_armed": str(b.stage_armed),
+              "frames_sent": str(st.frames_sent), "bytes_sent": str(st.bytes_sent), "bytes_per_s": f"{rate:.0f}",
+              "utilisation": f"{rate / cap:.3f}", "capacity_bytes_per_s": f"{cap:.0f}",
+              "frames_received": str(st.frames_received), "lost_from_vehicle": str(st.lost),
+              "vehicle_heartbeat_age_s": f"{hb:.2f}", "commands": str(b.counters.commands),
+              "commands_sent": str(b.counters.sent), "stale_dropped": str(b.counters.stale_dropped),
+              "busy_dropped": str(b.counters.busy_dropped + st.dropped_busy), "saturated": str(b.counters.saturated),
+              "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures)}
+        for r, n in st.rejected.items():
+            kv[f"rejected_{r}"] = str(n)
+        s = DiagnosticStatus(name=f"{self.get_name()}: link", hardware_id=p.transport, level=level, message=msg,
+                             values=[KeyValue(key=k, value=v) for k, v in kv.items()])
+        arr = DiagnosticArray(status=[s])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = BridgeNode()
+        rclpy.spin(node)
+    except (ConfigError, KeyFileError, OSError) as e:
+        print(f"quad_bridge: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            # Leave the vehicle with minimum pulses rather than whatever was last sent.
+            try:
+                node.bridge.on_flight_state("DISARMED", node._now())
+            except Exception:
+                pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
