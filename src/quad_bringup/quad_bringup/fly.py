@@ -146,6 +146,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
+            (out / "hil_endpoints.json").write_text(json.dumps({"bridge": bridge_over, "stage": stage_over}, indent=2))
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
         if hil is not None:

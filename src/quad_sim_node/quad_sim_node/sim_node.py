@@ -60,8 +60,6 @@ class SimNode(Node):
         p = self.params.value
         self.sim = Simulator(p)
         self.lockstep = p.mode == "lockstep"
-        # Lockstep: simulated time is ROS time (published on /clock). Realtime: stamps are ROS time now.
-        self._epoch = 0.0 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
         base = f"/vrpn_mocap/{p.rigid_body}"
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
         self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
@@ -85,6 +83,10 @@ class SimNode(Node):
             self.stage = PwmStage(p.stage, open_endpoint(p.stage_link), self.sim.motors.wrench_to_motor_commands,
                                   mavlink)
             self.pub_stage = self.create_publisher(Float64MultiArray, "~/stage_pulses", 10)
+        # Lockstep: simulated time is ROS time (published on /clock). Realtime: simulated t = 0 is ROS time
+        # now, taken together with the wall clock that paces the simulation (stamps = capture times).
+        self._wall0 = time.monotonic()
+        self._epoch = 0.0 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
         if not self.lockstep:
             self.create_timer(0.002, self._realtime_step)
         self.get_logger().info(f"up: {p.mode}, publishing {base}/pose at {p.mocap.rate_hz} Hz, "
