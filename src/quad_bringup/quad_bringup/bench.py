@@ -100,3 +100,59 @@ def print_ros(res: dict) -> None:
     if "lockstep_sim_s_per_wall_s" in res:
         print(f"  lockstep mission ({res['mission_result']}): {res['mission_sim_s']:.1f} s simulated in "
               f"{res['mission_wall_s']:.1f} s wall = {res['lockstep_sim_s_per_wall_s']:.2f} simulated s per wall s")
+
+
+def bench_bridge(n: int = 5000) -> dict:
+    """Command in -> bytes on the wire through the bridge core (mix, thrust map, encode, sign, UDP
+    send), and the link budget at 75 Hz on 57 600 baud, with and without signing, both encodings."""
+    import dataclasses
+
+    import numpy as np
+
+    from quad_bridge.bridge import Bridge
+    from quad_bridge.mavlink_link import Endpoint, UdpTransport, mavlink
+
+    from . import config
+
+    d = config.config_dir()
+    bp = config.load_bridge([d / "bridge.yaml"])
+    res: dict = {"python": platform.python_version(), "machine": platform.machine(), "rows": []}
+    rx = UdpTransport(("127.0.0.1", 0), None)
+    for encoding in ("pwm", "actuator_controls"):
+        for signed in (True, False):
+            tx = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", rx.local_port))
+            ep = Endpoint(tx, 255, 190, bytes(range(32)) if signed else None, 1, require_signed=False)
+            b = Bridge(dataclasses.replace(bp, encoding=encoding), ep)
+            b.on_flight_state("ARMED", time.time())
+            lat = []
+            for k in range(n):
+                now = time.time()
+                t0 = time.perf_counter()
+                b.on_command(4.14 + 0.001 * (k % 7), (0.01, -0.02, 0.001), now, now)
+                lat.append(time.perf_counter() - t0)
+                if k % 200 == 0:
+                    rx.read()
+            rx.read()
+            probe = (mavlink.MAVLink_rc_channels_override_message(1, 1, 1500, 1500, 1500, 1500, 0, 0, 0, 0)
+                     if encoding == "pwm" else
+                     mavlink.MAVLink_set_actuator_control_target_message(1, 0, 0, 0, [0.1, 0.1, 0.1, 0.5] + [0.0] * 4))
+            frame = len(ep.encode(probe))
+            hb = 21 + (13 if signed else 0)
+            lat_us = np.array(lat) * 1e6
+            res["rows"].append({"encoding": encoding, "signed": signed, "frame_bytes": frame,
+                                "p50_us": float(np.percentile(lat_us, 50)), "p99_us": float(np.percentile(lat_us, 99)),
+                                "bytes_per_s_at_75hz": frame * 75 + hb,
+                                "utilisation_57600": (frame * 75 + hb) / 5760.0,
+                                "utilisation_xbee_zb": (frame * 75 + hb) / 4375.0})
+            tx.close()
+    rx.close()
+    return res
+
+
+def print_bridge(res: dict) -> None:
+    print(f"quadfly bench bridge  (Python {res['python']}, {res['machine']})")
+    print(f"  {'encoding':<18} {'signed':>6} {'frame B':>7} {'p50 µs':>7} {'p99 µs':>7} {'B/s @75Hz':>9} "
+          f"{'57600 baud':>10} {'XBee ZB':>8}")
+    for r in res["rows"]:
+        print(f"  {r['encoding']:<18} {str(r['signed']):>6} {r['frame_bytes']:7d} {r['p50_us']:7.1f} {r['p99_us']:7.1f} "
+              f"{r['bytes_per_s_at_75hz']:9.0f} {100 * r['utilisation_57600']:9.1f}% {100 * r['utilisation_xbee_zb']:7.1f}%")

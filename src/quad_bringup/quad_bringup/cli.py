@@ -82,7 +82,10 @@ def _gains(args) -> int:
 
 def _bench(args) -> int:
     from . import bench
-    if args.bench_cmd == "ros":
+    if args.bench_cmd == "bridge":
+        res = bench.bench_bridge(args.commands)
+        bench.print_bridge(res)
+    elif args.bench_cmd == "ros":
         res = bench.bench_ros(args.samples, not args.no_mission)
         bench.print_ros(res)
     else:
@@ -161,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
     bsub = pb.add_subparsers(dest="bench_cmd", required=True)
     s = bsub.add_parser("sim", help="simulated s per wall s of the 1 kHz loop, µs per controller step")
     s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (default 20)")
+    s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("bridge", help="command-in to bytes-on-the-wire latency of the bridge; link budget")
+    s.add_argument("--commands", type=int, default=5000)
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("ros", help="pose->command latency through the controller node; lockstep mission speed")
