@@ -140,10 +140,20 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     probe = Probe(domain, "saboteur", use_sim_time=True)
     sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0}
     try:
-        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
-        state = probe.sub(String, "/flight_state", LATCHED)
         pub = probe.node.create_publisher(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT)
         tw_pub = probe.node.create_publisher(TwistStamped, "/vrpn_mocap/quad/twist", BEST_EFFORT)
+        repeat = []
+
+        def echo(m):
+            # A repeated stamp: the sim's own pose sent again the moment it arrives here, so that it
+            # reaches the controller right after the original (later, it would count as stale).
+            if repeat:
+                repeat.pop()
+                pub.publish(m)
+                sent["repeated_stamp"] += 1
+        probe.node.create_subscription(PoseStamped, "/vrpn_mocap/quad/pose", echo, BEST_EFFORT)
+        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
+        state = probe.sub(String, "/flight_state", LATCHED)
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
         probe.spin(2.0)
         for k in range(40):
@@ -164,7 +174,9 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
                 m.header.stamp.sec = max(0, good.header.stamp.sec - 2)
             elif kind == "wrong_frame":
                 m.header.frame_id = "map"
-            # repeated_stamp: an exact copy of the last pose
+            elif kind == "repeated_stamp":
+                repeat.append(1)          # sent by echo() on the next sim pose
+                continue
             pub.publish(m)
             t = TwistStamped()
             t.header = m.header
@@ -180,8 +192,8 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     diag = s["diagnostics"]["sosm_controller: flight"]
     for kind, n in sent.items():
         assert n > 0
-        # Best effort on localhost: nearly all arrive; a repeated stamp may arrive before the
-        # original and then counts the original as repeated instead - either way it is rejected.
+        # Best effort on localhost: nearly all arrive; a copy that overtakes its original makes the
+        # original the repeated one - either way one of the two is rejected as repeated.
         assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
     rec = json.loads((out / "recording.json").read_text())
     assert rec["cmd"] and all(finite(*c[1:]) for c in rec["cmd"])
