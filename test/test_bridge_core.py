@@ -283,3 +283,35 @@ def test_shaper_imposes_bandwidth_latency_and_loss():
     assert lossy.stats["lost"] / 4000 == pytest.approx(0.05, abs=0.01)
     with pytest.raises(ValueError, match="loss"):
         ShapeParams(loss=1.5)
+
+
+def test_plus_frame_mixer_by_hand():
+    """+ frame, arm 0.2 m: front (x=+a), left (y=+a), back, right. Roll torque comes from left/right
+    only, pitch from front/back only (hand-derived from τx = Σ y f, τy = -Σ x f)."""
+    a = 0.2
+    plus = dataclasses.replace(BP.mixer, frame="plus", positions_flu_m=(a, 0.0, 0.0, a, -a, 0.0, 0.0, -a),
+                               yaw_signs=(-1.0, 1.0, -1.0, 1.0))
+    m = Mixer(plus)
+    f = m.mix(4.0, (0.02, 0.0, 0.0)).thrust_n
+    assert f[0] == pytest.approx(1.0) and f[2] == pytest.approx(1.0)         # front, back untouched
+    assert f[1] - f[3] == pytest.approx(0.02 / a)                            # left - right = τx / a
+    f = m.mix(4.0, (0.0, 0.02, 0.0)).thrust_n
+    assert f[2] - f[0] == pytest.approx(0.02 / a)                            # pitch up: back pushes more
+
+
+def test_actuator_controls_encoding_reaches_the_stage_mixed_onboard():
+    p = Pair(dataclasses.replace(BP, encoding="actuator_controls"))
+    st, sp = make_stage(p)
+    b = p.bridge
+    t = time.time()
+    b.on_flight_state("ARMED", t)
+    time.sleep(0.05)
+    st.step(t)
+    wrench = (5.0, (0.05, -0.04, 0.01))
+    assert b.on_command(wrench[0], wrench[1], t, t)
+    time.sleep(0.05)
+    f = st.step(t)
+    expect = MotorSet(sim_params().motors).wrench_to_motor_commands(*wrench)
+    # The controls travel as float32 and normalised: equal to ~1e-6 N.
+    np.testing.assert_allclose(f, expect, atol=1e-5)
+    assert st.counters.control_frames == 1
