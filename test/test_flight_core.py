@@ -246,3 +246,16 @@ def test_builtin_waypoints_start_when_take_off_completes():
     wps = cp.trajectory.waypoints_enu_m
     # 4 waypoints x 4 s after a ~3.6 s take-off: at 30 s it holds the last one.
     assert f.sim.state.pos_w == pytest.approx(tuple(wps[-3:]), abs=0.05)
+
+
+def test_a_short_mocap_stall_during_take_off_does_not_end_the_take_off_low():
+    """0.3 s without mocap at 0.5 m on the way up (LEVEL_HOLD, then back): the take-off goes on to its
+    height and only then is FLYING declared (regression: it used to hold at the stall height)."""
+    f = OfflineFlight(sim_params(outage_start_s=2.0, outage_duration_s=0.3), ctrl_params())
+    f.run_until(1.0)
+    assert f.core.arm(f.sim.t_s)[0] and f.core.takeoff(f.sim.t_s)[0]
+    f.run_until(12.0)
+    reasons = [t.reason for t in f.core.supervisor.transitions]
+    assert any("failsafe level and hold" in r for r in reasons) and "motion capture back" in reasons
+    assert f.core.state is FlightState.FLYING
+    assert f.sim.state.pos_w[2] == pytest.approx(1.0, abs=0.05)

@@ -87,14 +87,15 @@ def test_mission_over_dds_in_lockstep(tmp_path, offline):
 
 
 def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
-    """The sim stops publishing at t = 8 s (an outage window), the vehicle hovering at 1 m.
+    """The sim stops publishing at t = 30 s of simulated time (an outage window; lockstep runs faster
+    than the probe's service calls, so the take-off must be well clear of it), hovering at 1 m.
     The controller must go LEVEL_HOLD, DESCEND, MOTORS_OFF at the configured ages of the last
     sample (± one watchdog period and one sample period), and the vehicle end on the ground, motors
     stopped, within 1 m of where it was (no attitude feedback: see test_flight_core)."""
     domain = new_domain_id()
     g = ProcessGroup(tmp_path / "logs", ros_env(domain))
     g.start(NodeSpec("quad_sim", "quad_sim", [CONFIG / "paper_vehicle.yaml", CONFIG / "sim_flight.yaml"],
-                     {"mocap.outage_start_s": "8.0", "mocap.outage_duration_s": "1000.0"}))
+                     {"mocap.outage_start_s": "30.0", "mocap.outage_duration_s": "1000.0"}))
     g.start(NodeSpec("sosm_controller", "sosm_controller", [CONFIG / "controller_flight_75hz.yaml"],
                      {"use_sim_time": "true"}))
     probe = Probe(domain, use_sim_time=True)

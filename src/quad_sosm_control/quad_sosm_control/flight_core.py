@@ -186,8 +186,10 @@ class FlightCore:
         fs_before = sup.failsafe
         sup.watchdog(now_s, self.mocap_age_s(now_s), st.pos_enu[2])
         if fs_before is not Failsafe.NONE and sup.failsafe is Failsafe.NONE and sup.state in AIRBORNE:
-            # Back from a failsafe: hold where the vehicle is, restart the SOSM (t0, σ = 0).
-            self._start(Hold(st.pos_enu), st.stamp_s)
+            # Back from a failsafe (it lasted less than motors_off_after_s): fly on toward the active
+            # reference (a take-off keeps climbing to its height, a waypoint stays the target), with
+            # the SOSM restarted (t0, σ = 0). Holding "where it is found" instead turned a 0.15 s
+            # mocap stall during take-off into a vehicle that declared FLYING at 0.25 m (HIL test).
             self.sosm.reset()
         if sup.state not in AIRBORNE:
             return self._zero(st.stamp_s, "idle" if sup.state is FlightState.ARMED else "off")

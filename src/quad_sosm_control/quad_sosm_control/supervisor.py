@@ -16,8 +16,8 @@ accepted sample:
     age > motors_off_after_s MOTORS_OFF  motors off, state DISARMED (latched until re-armed)
 
 and straight to MOTORS_OFF beyond the first limit when the last known height was on the ground.
-Fresh samples during LEVEL_HOLD/DESCEND end the failsafe: the flight continues holding the
-position where the vehicle is found. In ARMED, stale mocap beyond the first limit disarms.
+Fresh samples during LEVEL_HOLD/DESCEND end the failsafe: the flight continues toward the
+active reference, with the SOSM restarted. In ARMED, stale mocap beyond the first limit disarms.
 Every transition has a reason, kept for logs and /diagnostics.
 """
 from __future__ import annotations
