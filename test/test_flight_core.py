@@ -259,3 +259,12 @@ def test_a_short_mocap_stall_during_take_off_does_not_end_the_take_off_low():
     assert any("failsafe level and hold" in r for r in reasons) and "motion capture back" in reasons
     assert f.core.state is FlightState.FLYING
     assert f.sim.state.pos_w[2] == pytest.approx(1.0, abs=0.05)
+
+
+def test_a_repeated_pose_waiting_for_its_twist_is_rejected_as_repeated():
+    m = inp()
+    assert m.on_pose(PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is None        # waits for its twist
+    assert m.on_pose(PoseIn(1.0, "world", (5, 5, 5), LEVEL)) is None        # same stamp again
+    assert m.counters.rejected["repeated_stamp"] == 1 and m.counters.rejected["unpaired"] == 0
+    st = m.on_twist(TwistIn(1.0, "world", (0, 0, 0), (0, 0, 0)))
+    assert st.pos_enu == (0, 0, 1)                                           # the first one was kept

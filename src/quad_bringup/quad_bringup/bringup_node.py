@@ -21,7 +21,8 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, String
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -116,7 +117,7 @@ class MissionNode(Node):
         self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS)
         self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
         self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
-        self.create_subscription(Float64MultiArray, f"/{sim_node}/motors", self._on_motors, 50)
+        self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, LATCHED_QOS_50)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.diagnostics: dict[str, dict[str, str]] = {}
@@ -155,8 +156,8 @@ class MissionNode(Node):
         p = m.pose.position
         self.rec["ref"].append((_sec(m.header.stamp), p.x, p.y, p.z))
 
-    def _on_motors(self, m: Float64MultiArray) -> None:
-        self.rec["motors"].append((self.now_s(), *m.data))
+    def _on_motors(self, m: JointState) -> None:
+        self.rec["motors"].append((_sec(m.header.stamp), *m.effort))
 
     # --- actions ------------------------------------------------------------------------------
     def wait_ready(self, timeout_s: float) -> str | None:

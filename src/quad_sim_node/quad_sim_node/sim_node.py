@@ -4,7 +4,8 @@ Topics:
   out  /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
   out  /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; angular in mocap.twist_angular_frame)
   out  ~/odom        nav_msgs/Odometry             ground truth (twist in the body frame, as Odometry says)
-  out  ~/motors      std_msgs/Float64MultiArray    actual per-motor thrust [N]
+  out  ~/motors      sensor_msgs/JointState        actual per-motor thrust [N] in ``effort`` (motor1..4),
+                                                 stamped with simulated time
   out  /clock        rosgraph_msgs/Clock           lockstep mode only
   out  /diagnostics  diagnostic_msgs/DiagnosticArray
   in   command_wrench  geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU
@@ -30,6 +31,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from quad_common.config import ConfigError, param_names
@@ -64,7 +66,7 @@ class SimNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
         self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
         self.pub_odom = self.create_publisher(Odometry, "~/odom", 10)
-        self.pub_motors = self.create_publisher(Float64MultiArray, "~/motors", 10)
+        self.pub_motors = self.create_publisher(JointState, "~/motors", 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_QOS)
@@ -159,7 +161,10 @@ class SimNode(Node):
             r[2][0] * vx + r[2][1] * vy + r[2][2] * vz)
         o.twist.twist.angular.x, o.twist.twist.angular.y, o.twist.twist.angular.z = s.omega_b
         self.pub_odom.publish(o)
-        self.pub_motors.publish(Float64MultiArray(data=[float(f) for f in self.sim.motors.thrust_n]))
+        js = JointState(name=["motor1", "motor2", "motor3", "motor4"],
+                        effort=[float(f) for f in self.sim.motors.thrust_n])
+        js.header.stamp = o.header.stamp
+        self.pub_motors.publish(js)
 
     # --- lockstep ---------------------------------------------------------------------------
     def spin_lockstep(self, executor) -> None:

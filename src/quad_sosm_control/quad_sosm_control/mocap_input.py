@@ -126,6 +126,9 @@ class MocapInput:
             return None
         if not self._check_stamp(pose.stamp_s):
             return None
+        if self._pending_pose is not None and pose.stamp_s == self._pending_pose.stamp_s:
+            self._reject("repeated_stamp")      # the first of two equal stamps stays, waiting for its twist
+            return None
         if p.velocity_source == "pose_difference":
             return self._accept_from_pose(pose)
         twist = self._take_twist(pose.stamp_s)
