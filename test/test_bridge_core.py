@@ -1,6 +1,5 @@
 """Bridge cores: mixer, thrust map, signing, the bridge's rules, the onboard stage, the shaper."""
 import dataclasses
-import math
 import os
 import random
 import stat

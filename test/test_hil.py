@@ -155,7 +155,7 @@ def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monke
 def test_garbage_and_corruption_on_the_link_crash_neither_end(tmp_path, monkeypatch):
     out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", corruption=0.05, garbage_per_s=20.0))
     check_tracking(s)
-    link, sim = s["diagnostics"]["quad_bridge: link"], s["diagnostics"]["quad_sim: simulator"]
+    sim = s["diagnostics"]["quad_sim: simulator"]
     rejected_at_stage = sum(int(v) for k, v in sim.items() if k.startswith("stage_rejected_"))
     assert rejected_at_stage > 0
     # Every process was alive until the orchestrator stopped it (SIGINT: exit 0, not a crash).

@@ -9,7 +9,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -119,7 +118,7 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
         for t in trans:
             ts = float(t.data.split()[0][2:])
             for stage in ("LEVEL_HOLD", "DESCEND", "MOTORS_OFF"):
-                if f"-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
+                if "-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
                     times.setdefault(stage, ts)
         p = ctrl_params().supervisor
         for stage, limit in (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s),

@@ -11,16 +11,14 @@ from __future__ import annotations
 import math
 import sys
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
 from quad_common.config import ConfigError, param_names
-from quad_common.params_node import NodeParams
+from quad_common.ros_node import NodeParams, diagnostics, run_node
 
 from .bridge import Bridge, BridgeParams
 from .mavlink_link import Endpoint, KeyFileError, open_transport, read_key_file
@@ -101,34 +99,18 @@ class BridgeNode(Node):
               "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures)}
         for r, n in st.rejected.items():
             kv[f"rejected_{r}"] = str(n)
-        s = DiagnosticStatus(name=f"{self.get_name()}: link", hardware_id=p.transport, level=level, message=msg,
-                             values=[KeyValue(key=k, value=v) for k, v in kv.items()])
-        arr = DiagnosticArray(status=[s])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(diagnostics(f"{self.get_name()}: link", p.transport, level, msg, kv,
+                                          self.get_clock().now().to_msg()))
+
+
+def _leave_minimum_pulses(node: BridgeNode) -> None:
+    """On the way out, the vehicle gets minimum pulses rather than whatever was last sent."""
+    node.bridge.on_flight_state("DISARMED", node._now())
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = BridgeNode()
-        rclpy.spin(node)
-    except (ConfigError, KeyFileError, OSError) as e:
-        print(f"quad_bridge: {e}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            # Leave the vehicle with minimum pulses rather than whatever was last sent.
-            try:
-                node.bridge.on_flight_state("DISARMED", node._now())
-            except Exception:
-                pass
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(BridgeNode, "quad_bridge", args, on_exit=_leave_minimum_pulses,
+                    config_errors=(ConfigError, KeyFileError, OSError))
 
 
 if __name__ == "__main__":

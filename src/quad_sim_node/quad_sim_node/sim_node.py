@@ -24,18 +24,18 @@ import sys
 import time
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from quad_common.config import ConfigError, param_names
-from quad_common.params_node import NodeParams
+from quad_common.config import param_names
+from quad_common.ros_node import NodeParams, diagnostics, run_node
 
 from .disturbances import Disturbances
 from .pwm_stage import PwmStage
@@ -207,8 +207,6 @@ class SimNode(Node):
     def _publish_diagnostics(self) -> None:
         s = self.sim
         wall = time.monotonic() - self._wall0
-        st = DiagnosticStatus(name=f"{self.get_name()}: simulator", hardware_id=self.params.value.rigid_body,
-                              level=DiagnosticStatus.OK, message=f"{self.params.value.mode}, t = {s.t_s:.2f} s")
         kv = {"sim_time_s": f"{s.t_s:.3f}", "sim_s_per_wall_s": f"{s.t_s / max(wall, 1e-9):.2f}",
               "commands": str(self.commands), "stale_command_steps": str(s.stale_command_steps),
               "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
@@ -221,33 +219,23 @@ class SimNode(Node):
                        "stage_bad_pulses": str(g.counters.bad_pulses)})
             for r, n in ls.rejected.items():
                 kv[f"stage_rejected_{r}"] = str(n)
-        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
-        arr = DiagnosticArray(status=[st])
-        _to_stamp(arr.header.stamp, self._epoch + s.t_s)
-        self.pub_diag.publish(arr)
+        stamp = DiagnosticArray().header.stamp
+        _to_stamp(stamp, self._epoch + s.t_s)
+        self.pub_diag.publish(diagnostics(f"{self.get_name()}: simulator", self.params.value.rigid_body,
+                                          DiagnosticStatus.OK, f"{self.params.value.mode}, t = {s.t_s:.2f} s", kv, stamp))
+
+
+def _spin(node: SimNode) -> None:
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    if node.lockstep:
+        node.spin_lockstep(executor)
+    else:
+        executor.spin()
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.lockstep:
-            node.spin_lockstep(executor)
-        else:
-            executor.spin()
-    except ConfigError as e:
-        print(f"quad_sim: {e}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, "quad_sim", args, spin=_spin)
 
 
 if __name__ == "__main__":

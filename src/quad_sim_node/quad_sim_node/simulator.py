@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from quad_common.config import Validated, param
+from quad_common.config import param
 
 from .disturbances import DisturbanceParams, Disturbances
 from .mocap import MocapParams, MocapSample, MocapSensor

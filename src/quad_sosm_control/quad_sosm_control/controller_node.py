@@ -22,18 +22,15 @@ import math
 import sys
 import time
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped, Vector3Stamped, WrenchStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.config import ConfigError
-from quad_common.params_node import NodeParams
+from quad_common.ros_node import NodeParams, diagnostics, run_node
 
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
@@ -251,7 +248,6 @@ class ControllerNode(Node):
         def pct(a, q):
             return a[min(len(a) - 1, int(q * len(a)))] if a else math.nan
         age = c.mocap_age_s(self._now())
-        st = DiagnosticStatus(name=f"{self.get_name()}: flight", hardware_id=self.params.value.rigid_body)
         level = DiagnosticStatus.OK
         msg = f"{c.state.value}, failsafe {c.supervisor.failsafe.value}"
         if c.supervisor.failsafe.value != "NONE" or c.state.value == "EMERGENCY":
@@ -259,7 +255,6 @@ class ControllerNode(Node):
         elif c.input.counters.rejected_total:
             level = DiagnosticStatus.WARN
             msg += f", {c.input.counters.rejected_total} inputs rejected"
-        st.level, st.message = level, msg
         kv = {"state": c.state.value, "failsafe": c.supervisor.failsafe.value, "reference": c.reference_name,
               "pose_rate_hz_wall": f"{rate:.1f}", "mocap_age_s": f"{age:.3f}",
               "latency_pose_to_command_p50_s": f"{pct(lat, 0.5):.4f}",
@@ -273,28 +268,12 @@ class ControllerNode(Node):
         if c.supervisor.transitions:
             t = c.supervisor.transitions[-1]
             kv["last_transition"] = f"{t.old} -> {t.new}: {t.reason}"
-        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+        self.pub_diag.publish(diagnostics(f"{self.get_name()}: flight", self.params.value.rigid_body, level, msg, kv,
+                                          self.get_clock().now().to_msg()))
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except ConfigError as e:
-        print(f"sosm_controller: {e}", file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, "sosm_controller", args)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,9 @@
-"""ROS 2 glue for the validated parameter sets: the one module of quad_common that imports rclpy.
+"""ROS 2 glue the suite's nodes share: the one module of quad_common that imports rclpy.
 
-``NodeParams(node, cls)`` declares one ROS parameter per field of ``cls`` (nested sets as dotted
+* ``run_node(factory, name)``: the Jazzy node skeleton (init, spin, clean shutdown on Ctrl-C/SIGTERM,
+  a bad configuration reported as one line with exit code 2);
+* ``diagnostics(...)``: one DiagnosticArray from a dict of values;
+* ``NodeParams(node, cls)`` declares one ROS parameter per field of ``cls`` (nested sets as dotted
 names), each with a descriptor (type, description with unit, range, read-only where asked), reads
 the values given by ``--params-file``/``-p``, refuses unknown keys, builds the frozen dataclass
 (which validates), and from then on refuses any ``set_parameters`` that would make it invalid;
@@ -13,7 +16,10 @@ import typing
 from collections.abc import Callable, Iterable
 from typing import Any, Generic, TypeVar
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -119,3 +125,37 @@ class NodeParams(Generic[T]):
             self.value, self._pending = self._pending, None
             if self._on_change is not None:
                 self._on_change(self.value)
+
+
+def diagnostics(name: str, hardware_id: str, level: int, message: str, values: dict[str, str], stamp) -> DiagnosticArray:
+    st = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level, message=message,
+                          values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    arr = DiagnosticArray(status=[st])
+    arr.header.stamp = stamp
+    return arr
+
+
+def run_node(factory, name: str, args=None, spin=None, on_exit=None,
+             config_errors: tuple[type[BaseException], ...] = (ConfigError,)) -> int:
+    """``factory()`` builds the node; ``spin(node)`` runs it (default ``rclpy.spin``); ``on_exit(node)``
+    runs before it is destroyed. Returns the process exit code."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        (spin or rclpy.spin)(node)
+    except config_errors as e:
+        print(f"{name}: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                try:
+                    on_exit(node)
+                except Exception as e:  # the node is going away: say it, do not mask the exit
+                    print(f"{name}: on exit: {e}", file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
