@@ -7,6 +7,7 @@ import json
 import math
 import os
 import shutil
+import time
 import subprocess
 import sys
 
@@ -200,3 +201,24 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
     rec = json.loads((out / "recording.json").read_text())
     assert rec["cmd"] and all(finite(*c[1:]) for c in rec["cmd"])
+
+
+def test_ctrl_c_tears_everything_down(tmp_path):
+    """Ctrl-C (SIGINT) in the middle of a mission: quadfly fly stops its nodes, writes what it has,
+    exits non-zero, and leaves no process behind."""
+    import signal
+    cfg = tmp_path / "config"
+    shutil.copytree(CONFIG, cfg)
+    out = tmp_path / "flight"
+    p = fly_process(out, new_domain_id(), cfg)
+    deadline = time.monotonic() + 60
+    while not (out / "logs" / "sosm_controller.log").exists() or \
+            "takeoff: accepted" not in (out / "logs" / "sosm_controller.log").read_text():
+        assert time.monotonic() < deadline and p.poll() is None, "mission did not start"
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, stderr = p.communicate(timeout=60)
+    assert p.returncode != 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["result"] == "failed" and s["reason"] == "interrupted"
+    assert not procs_using(str(cfg)), "processes left behind"
