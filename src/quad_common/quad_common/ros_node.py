@@ -149,6 +149,11 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C shut the context down under a spinning executor: rclpy then raises RCLError
+        # ("context is not valid") from the wait set instead of ExternalShutdownException. A clean stop.
     finally:
         if node is not None:
             if on_exit is not None:

@@ -228,10 +228,16 @@ class SimNode(Node):
 def _spin(node: SimNode) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    if node.lockstep:
-        node.spin_lockstep(executor)
-    else:
-        executor.spin()
+    try:
+        if node.lockstep:
+            node.spin_lockstep(executor)
+        else:
+            executor.spin()
+    finally:
+        # Release the node's handles before destroy_node(): a node still held by an executor's wait
+        # set makes destroy_node() spin forever at 100 % CPU (seen once after SIGTERM in realtime mode).
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)
 
 
 def main(args=None) -> int:
