@@ -73,15 +73,14 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         group = ProcessGroup(Path(tmp) / "logs", env)
         group.start(NodeSpec("sosm_controller", "sosm_controller", [d / "controller_flight_75hz.yaml"]))
-        import rclpy
-        from .bringup_node import LatencyProbe
-        rclpy.init(args=[])
+        from .bringup_node import LatencyProbe, ros_init, ros_shutdown
+        ros_init()
         probe = LatencyProbe("quad", 75.0)
         try:
             lat = np.array(probe.measure(samples)) * 1e3
         finally:
             probe.destroy_node()
-            rclpy.try_shutdown()
+            ros_shutdown()
             group.stop_all()
         res.update(latency_samples=int(len(lat)), latency_p50_ms=float(np.percentile(lat, 50)),
                    latency_p99_ms=float(np.percentile(lat, 99)), latency_max_ms=float(lat.max()))

@@ -18,6 +18,7 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -34,6 +35,33 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 LATCHED_QOS_50 = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
+
+
+def _spin_once(node, timeout_sec: float) -> None:
+    """spin_once, with Ctrl-C always surfacing as KeyboardInterrupt: rclpy's SIGINT handler shuts the
+    context down, and a spin in progress then raises ExternalShutdownException or RCLError
+    ("context is not valid") before Python's KeyboardInterrupt arrives."""
+    try:
+        rclpy.spin_once(node, timeout_sec=timeout_sec)
+    except ExternalShutdownException:
+        raise KeyboardInterrupt from None
+    except Exception:
+        if rclpy.ok():
+            raise
+        raise KeyboardInterrupt from None
+
+
+def ros_init() -> None:
+    """rclpy for the orchestrator's own clients (the nodes under test are separate processes)."""
+    rclpy.init(args=[])
+
+
+def ros_ok() -> bool:
+    return rclpy.ok()
+
+
+def ros_shutdown() -> None:
+    rclpy.try_shutdown()
 
 
 def _sec(stamp) -> float:
@@ -85,17 +113,17 @@ class LatencyProbe(Node):
         """Arm and take off (so that the full SOSM step runs), then collect ``samples`` latencies."""
         end = time.monotonic() + timeout_s
         while not all(c.service_is_ready() for c in self.clients_.values()) or self.state == "UNKNOWN":
-            rclpy.spin_once(self, timeout_sec=0.05)
+            _spin_once(self, timeout_sec=0.05)
             if time.monotonic() > end:
                 raise TimeoutError("controller not ready")
         for name in ("arm", "takeoff"):
-            rclpy.spin_once(self, timeout_sec=0.5)
+            _spin_once(self, timeout_sec=0.5)
             fut = self.clients_[name].call_async(Trigger.Request())
             while not fut.done():
-                rclpy.spin_once(self, timeout_sec=0.05)
+                _spin_once(self, timeout_sec=0.05)
         self.latencies_s.clear()
         while len(self.latencies_s) < samples and time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            _spin_once(self, timeout_sec=0.05)
         return list(self.latencies_s)
 
 
@@ -164,7 +192,7 @@ class MissionNode(Node):
         """Wait (wall time) for the controller's services and the first flight state."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            rclpy.spin_once(self, timeout_sec=0.1)
+            _spin_once(self, timeout_sec=0.1)
             if self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values()):
                 return None
         missing = [n for n, c in self.clients_.items() if not c.service_is_ready()]
@@ -215,7 +243,7 @@ class MissionNode(Node):
             if time.monotonic() > deadline:
                 self.mission.failed = f"mission not finished within {wall_timeout_s} s of wall time"
                 break
-            rclpy.spin_once(self, timeout_sec=0.01)
+            _spin_once(self, timeout_sec=0.01)
             now = self.now_s()
             if now < next_t or self.truth is None:
                 continue
@@ -231,6 +259,6 @@ class MissionNode(Node):
         # let the last service answers arrive
         end = time.monotonic() + 2.0
         while self.pending and time.monotonic() < end:
-            rclpy.spin_once(self, timeout_sec=0.05)
+            _spin_once(self, timeout_sec=0.05)
 
 

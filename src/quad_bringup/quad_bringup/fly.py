@@ -140,6 +140,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     old_term = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
     mission = Mission(mission_p)
     node = None
+    ros_started = False
     wall0 = time.monotonic()
     try:
         bridge_over = {}
@@ -151,9 +152,9 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
             group.start(spec)
         if hil is not None:
             group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over))
-        import rclpy   # after the environment is set: the domain is read at init
-        from .bringup_node import MissionNode
-        rclpy.init(args=[])
+        from .bringup_node import MissionNode, ros_init   # after the environment is set: the domain is read at init
+        ros_init()
+        ros_started = True
         node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
         why = node.wait_ready(60.0)
         dead = group.dead()
@@ -176,18 +177,37 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
                 if d:
                     mission.failed = "node(s) exited: " + ", ".join(f"{n} (code {c})" for n, c in d.items())
             node.fly(wall_timeout_s, progress=report)
+    except Exception as e:
+        # rclpy, shut down under a spinning node by Ctrl-C, sometimes raises something else first
+        # (seen: a pybind11 conversion error). Interrupted if the context is gone, else an error;
+        # either way the nodes are stopped and the summary written below.
+        from .bringup_node import ros_ok
+        time.sleep(0.1)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if ros_started and not ros_ok():
+            mission.failed = mission.failed or "interrupted"
+            _say("[fly] interrupted: stopping the nodes")
+        else:
+            import traceback
+            traceback.print_exc()
+            mission.failed = mission.failed or f"error: {type(e).__name__}: {e}"
     except KeyboardInterrupt:
+        # A second Ctrl-C (or rclpy's shutdown surfacing next to Python's KeyboardInterrupt) must not
+        # cut the teardown short: ignore SIGINT until the nodes are stopped and the summary written.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         mission.failed = mission.failed or "interrupted"
         _say("[fly] interrupted: stopping the nodes")
     finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         group.stop_all()
         signal.signal(signal.SIGTERM, old_term)
         rec = node.rec if node is not None else {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         extra = {"transitions": node.transitions, "diagnostics": node.diagnostics} if node is not None else {}
         if node is not None:
             node.destroy_node()
-            import rclpy
-            rclpy.try_shutdown()
+        if ros_started:
+            from .bringup_node import ros_shutdown
+            ros_shutdown()
     wall = time.monotonic() - wall0
     s = mission.summary()
     sim_t = s["duration_s"] if s["phases"] else 0.0
@@ -197,6 +217,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
     with open(out / "recording.json", "w") as f:
         json.dump(rec, f)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     return s
 
 
