@@ -14,18 +14,14 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
 from quad_common.config import ConfigError, param_names
-from quad_common.ros_node import NodeParams, diagnostics, run_node
+from quad_common.ros_node import COMMAND_QOS, LATCHED_QOS, NodeParams, diagnostics, run_node, stamp_to_s
 
 from .bridge import Bridge, BridgeParams
 from .mavlink_link import Endpoint, KeyFileError, open_transport, read_key_file
 
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
-LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def open_endpoint(lp, require_signed: bool | None = None) -> Endpoint:
@@ -61,7 +57,7 @@ class BridgeNode(Node):
 
     def _on_command(self, m: WrenchStamped) -> None:
         w = m.wrench
-        stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        stamp = stamp_to_s(m.header.stamp)
         if self.bridge.on_command(w.force.z, (w.torque.x, w.torque.y, w.torque.z), stamp, self._now()):
             self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
 

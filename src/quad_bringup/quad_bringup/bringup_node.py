@@ -21,19 +21,15 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
+from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
+
 from .mission import Action, Mission
 
-MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
-LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-LATCHED_QOS_50 = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
 
 
@@ -64,13 +60,10 @@ def ros_shutdown() -> None:
     rclpy.try_shutdown()
 
 
-def _sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def _duration(t_s: float) -> Duration:
-    ns = int(round(t_s * 1e9))
-    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    d = Duration()
+    set_stamp(d, t_s)
+    return d
 
 
 class LatencyProbe(Node):
@@ -146,7 +139,7 @@ class MissionNode(Node):
         self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
         self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
         self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
-        self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, LATCHED_QOS_50)
+        self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
@@ -163,7 +156,7 @@ class MissionNode(Node):
     def _on_odom(self, m: Odometry) -> None:
         p, q = m.pose.pose.position, m.pose.pose.orientation
         self.truth = (p.x, p.y, p.z)
-        self.rec["odom"].append((_sec(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+        self.rec["odom"].append((stamp_to_s(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
 
     def _on_transition(self, m: String) -> None:
         self.transitions.append(m.data)
@@ -173,19 +166,19 @@ class MissionNode(Node):
             self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
 
     def _on_mocap(self, m: PoseStamped) -> None:
-        self.last_mocap_t = _sec(m.header.stamp)
+        self.last_mocap_t = stamp_to_s(m.header.stamp)
 
     def _on_cmd(self, m: WrenchStamped) -> None:
         w = m.wrench
-        self.last_command_t = _sec(m.header.stamp)
+        self.last_command_t = stamp_to_s(m.header.stamp)
         self.rec["cmd"].append((self.last_command_t, w.force.z, w.torque.x, w.torque.y, w.torque.z))
 
     def _on_ref(self, m: PoseStamped) -> None:
         p = m.pose.position
-        self.rec["ref"].append((_sec(m.header.stamp), p.x, p.y, p.z))
+        self.rec["ref"].append((stamp_to_s(m.header.stamp), p.x, p.y, p.z))
 
     def _on_motors(self, m: JointState) -> None:
-        self.rec["motors"].append((_sec(m.header.stamp), *m.effort))
+        self.rec["motors"].append((stamp_to_s(m.header.stamp), *m.effort))
 
     # --- actions ------------------------------------------------------------------------------
     def wait_ready(self, timeout_s: float) -> str | None:

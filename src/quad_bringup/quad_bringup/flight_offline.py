@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 
 from quad_sim_node.simulator import SimParams, Simulator
 from quad_sosm_control.flight_core import ControllerParams, FlightCore
@@ -27,9 +26,6 @@ class FlightLog:
     torque_flu: list = field(default_factory=list)
     state: list = field(default_factory=list)
     motor_n: list = field(default_factory=list)
-
-    def arrays(self) -> dict:
-        return {k: np.array(v) if k != "state" else list(v) for k, v in self.__dict__.items()}
 
 
 def pose_twist(sample, frame_id: str) -> tuple[PoseIn, TwistIn]:

@@ -32,6 +32,18 @@ def flight(rec: dict, out: Path, phases: list[dict]) -> list[Path]:
             ax.axvline(ph["start_s"], color="0.8", lw=0.6)
         return ax
 
+    def finish(fig, axs, path: Path) -> Path:
+        """Grid, legend and phase lines on every axis, then save."""
+        for ax in axs:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, ncol=4)
+            shade(ax)
+        axs[-1].set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     if len(odom):
@@ -75,15 +87,7 @@ def flight(rec: dict, out: Path, phases: list[dict]) -> list[Path]:
     axs[0].set_ylabel("Euler ZYX [deg]")
     axs[1].set_ylabel("q (ENU <- FLU)")
     axs[0].set_title("Attitude")
-    for ax in axs:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=4)
-        shade(ax)
-    axs[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(out / "attitude.png", dpi=110)
-    plt.close(fig)
-    files.append(out / "attitude.png")
+    files.append(finish(fig, axs, out / "attitude.png"))
 
     fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     if len(cmd):
@@ -97,13 +101,5 @@ def flight(rec: dict, out: Path, phases: list[dict]) -> list[Path]:
     axs[1].set_ylabel("thrust [N]")
     axs[2].set_ylabel("motor thrust [N]")
     axs[0].set_title("Commands (command_wrench) and motors")
-    for ax in axs:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=4)
-        shade(ax)
-    axs[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(out / "commands_motors.png", dpi=110)
-    plt.close(fig)
-    files.append(out / "commands_motors.png")
+    files.append(finish(fig, axs, out / "commands_motors.png"))
     return files

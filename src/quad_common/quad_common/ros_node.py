@@ -22,10 +22,36 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, from_params, param_specs
 
 T = TypeVar("T")
+
+# QoS of the suite's interfaces, in one place so that publishers and subscribers agree.
+MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
+                       durability=DurabilityPolicy.VOLATILE)            # as vrpn_mocap: newest pose only
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+
+
+def latched_qos(depth: int = 1) -> QoSProfile:
+    """RELIABLE + TRANSIENT_LOCAL: a late joiner gets the last ``depth`` messages (flight state)."""
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+LATCHED_QOS = latched_qos(1)
+
+
+def stamp_to_s(stamp) -> float:
+    """builtin_interfaces Time/Duration -> seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def set_stamp(stamp, t_s: float) -> None:
+    """Seconds -> an existing Time/Duration field, rounded to the nanosecond."""
+    stamp.sec, stamp.nanosec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
+
 
 # Parameters rclpy declares on every node by itself.
 ROS_OWN = frozenset({"use_sim_time", "start_type_description_service", "qos_overrides"})

@@ -29,29 +29,23 @@ from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from quad_common.config import param_names
-from quad_common.ros_node import NodeParams, diagnostics, run_node
+from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, run_node, set_stamp
 
 from .disturbances import Disturbances
 from .pwm_stage import PwmStage
 from .simulator import SimNodeParams, Simulator
 
-MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+# Commands are subscribed with room for 10: lockstep matches each pose's command and must not lose one.
+COMMAND_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 RUNTIME_SETTABLE = ("disturbances.", "mocap.position_noise_m", "mocap.attitude_noise_rad", "mocap.velocity_noise_mps",
                     "mocap.angular_velocity_noise_rps", "mocap.dropout_probability", "mocap.outage_",
                     "mocap.latency_s", "mocap.jitter_s", "command_timeout_s", "lockstep_timeout_s", "realtime_factor")
-
-
-def _to_stamp(stamp, t_s: float) -> None:
-    ns = int(round(t_s * 1e9))
-    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
 class SimNode(Node):
@@ -69,7 +63,7 @@ class SimNode(Node):
         self.pub_motors = self.create_publisher(JointState, "~/motors", 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_QOS)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS)
         self._waiting_for: tuple[int, int] | None = None
         self._matched = False
         self.lockstep_timeouts = 0
@@ -118,7 +112,7 @@ class SimNode(Node):
         for s in samples:
             t = self._epoch + s.stamp_s
             m = PoseStamped()
-            _to_stamp(m.header.stamp, t)
+            set_stamp(m.header.stamp, t)
             m.header.frame_id = p.world_frame_id
             m.pose.position.x, m.pose.position.y, m.pose.position.z = s.pos_w
             m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = s.q_wb
@@ -133,7 +127,7 @@ class SimNode(Node):
 
     def publish_clock(self) -> None:
         c = Clock()
-        _to_stamp(c.clock, self._epoch + self.sim.t_s)
+        set_stamp(c.clock, self._epoch + self.sim.t_s)
         self.pub_clock.publish(c)
 
     def publish_truth(self) -> None:
@@ -144,7 +138,7 @@ class SimNode(Node):
         self._next_odom = t + 1.0 / p.odom_rate_hz
         s = self.sim.state
         o = Odometry()
-        _to_stamp(o.header.stamp, self._epoch + t)
+        set_stamp(o.header.stamp, self._epoch + t)
         o.header.frame_id = p.world_frame_id
         o.child_frame_id = f"{p.rigid_body}/base_link"
         o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = s.pos_w
@@ -220,7 +214,7 @@ class SimNode(Node):
             for r, n in ls.rejected.items():
                 kv[f"stage_rejected_{r}"] = str(n)
         stamp = DiagnosticArray().header.stamp
-        _to_stamp(stamp, self._epoch + s.t_s)
+        set_stamp(stamp, self._epoch + s.t_s)
         self.pub_diag.publish(diagnostics(f"{self.get_name()}: simulator", self.params.value.rigid_body,
                                           DiagnosticStatus.OK, f"{self.params.value.mode}, t = {s.t_s:.2f} s", kv, stamp))
 

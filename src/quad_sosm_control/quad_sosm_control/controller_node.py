@@ -25,34 +25,19 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, QuaternionStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.ros_node import NodeParams, diagnostics, run_node
+from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
+                                   run_node, set_stamp, stamp_to_s)
 
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
 from .setpoints import Sampled
 
-MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
-                       durability=DurabilityPolicy.VOLATILE)
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
-LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source")
-
-
-def _sec(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def _stamp(msg_stamp, t_s: float) -> None:
-    sec = math.floor(t_s)
-    msg_stamp.sec = int(sec)
-    msg_stamp.nanosec = min(999_999_999, int(round((t_s - sec) * 1e9)))
 
 
 class ControllerNode(Node):
@@ -76,9 +61,7 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
         self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.pub_transitions = self.create_publisher(String, "~/transitions", QoSProfile(
-            reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
         if p.publish_internal_signals:
             self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
             self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
@@ -134,7 +117,7 @@ class ControllerNode(Node):
             if exact is not None:
                 m.header.stamp = exact        # the pose's stamp, bit for bit (lockstep matches on it)
             else:
-                _stamp(m.header.stamp, cmd.stamp_s)
+                set_stamp(m.header.stamp, cmd.stamp_s)
             m.header.frame_id = f"{self.params.value.rigid_body}/base_link"
             m.wrench.force.z = float(cmd.thrust_n)
             m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z = (float(v) for v in cmd.torque_flu)
@@ -151,19 +134,19 @@ class ControllerNode(Node):
         for pub, v in ((self.pub_sq, o.s_q), (self.pub_sigma, o.sigma), (self.pub_tau_a, o.tau_a),
                        (self.pub_tau_p, o.tau_p)):
             m = Vector3Stamped()
-            _stamp(m.header.stamp, cmd.stamp_s)
+            set_stamp(m.header.stamp, cmd.stamp_s)
             m.header.frame_id = "body_frd"
             m.vector.x, m.vector.y, m.vector.z = v
             pub.publish(m)
         q = QuaternionStamped()
-        _stamp(q.header.stamp, cmd.stamp_s)
+        set_stamp(q.header.stamp, cmd.stamp_s)
         q.header.frame_id = "body_frd"
         q.quaternion.w = o.q0e
         q.quaternion.x, q.quaternion.y, q.quaternion.z = o.q_e
         self.pub_qe.publish(q)
         if cmd.ref_pos_enu is not None:
             r = PoseStamped()
-            _stamp(r.header.stamp, cmd.stamp_s)
+            set_stamp(r.header.stamp, cmd.stamp_s)
             r.header.frame_id = self.params.value.input.world_frame_id
             r.pose.position.x, r.pose.position.y, r.pose.position.z = cmd.ref_pos_enu
             r.pose.orientation.w = 1.0
@@ -174,14 +157,14 @@ class ControllerNode(Node):
         t_in = time.perf_counter()
         self._poses_window += 1
         p, o = msg.pose.position, msg.pose.orientation
-        pose = PoseIn(_sec(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
+        pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
         self._remember(pose.stamp_s, msg.header.stamp)
         self._publish(self.core.on_pose(pose, self._now()), t_in)
 
     def _on_twist(self, msg: TwistStamped) -> None:
         t_in = time.perf_counter()
         v, w = msg.twist.linear, msg.twist.angular
-        tw = TwistIn(_sec(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
+        tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
         self._remember(tw.stamp_s, msg.header.stamp)
         self._publish(self.core.on_twist(tw, self._now()), t_in)
 
@@ -217,7 +200,7 @@ class ControllerNode(Node):
 
     def _on_command_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
         try:
-            times = [_sec(pt.time_from_start) for pt in msg.points]
+            times = [stamp_to_s(pt.time_from_start) for pt in msg.points]
             pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
                    for pt in msg.points]
             vel = None
@@ -231,7 +214,7 @@ class ControllerNode(Node):
             self.core.refused_setpoints += 1
             self.get_logger().warning(f"command_trajectory refused: {e}")
             return
-        start = _sec(msg.header.stamp) or self._now()
+        start = stamp_to_s(msg.header.stamp) or self._now()
         ok, why = self.core.set_trajectory(traj, start, self._now())
         if not ok:
             self.get_logger().warning(f"command_trajectory refused: {why}")
