@@ -80,7 +80,7 @@ def test_mission_over_dds_in_lockstep(tmp_path, offline):
         assert ph[name]["final_m"] == pytest.approx(offline[name]["final_m"], abs=0.01), name
     assert all(code is not None for code in s["exit_codes"].values())
     assert not procs_using(str(cfg)), "processes left behind"
-    for f in ("path_3d.png", "position.png", "attitude.png", "commands_motors.png"):
+    for f in ("path_3d.png", "position.png", "attitude.png", "commands.png", "motors.png", "sliding.png"):
         assert (out / f).stat().st_size > 10000
     rec = json.loads((out / "recording.json").read_text())
     assert all(finite(*c[1:]) for c in rec["cmd"])

@@ -181,16 +181,24 @@ class MissionNode(Node):
         self.rec["motors"].append((stamp_to_s(m.header.stamp), *m.effort))
 
     # --- actions ------------------------------------------------------------------------------
-    def wait_ready(self, timeout_s: float) -> str | None:
-        """Wait (wall time) for the controller's services and the first flight state."""
+    def recorder_missing(self, topics) -> list[str]:
+        """Of ``topics``, those the recorder (its /diagnostics) has not yet recorded a message of."""
+        rec = next((kv for name, kv in self.diagnostics.items() if name.startswith("quad_recorder")), {})
+        return [t for t in topics if int(rec.get(f"count {t}", "0")) == 0]
+
+    def wait_ready(self, timeout_s: float, recorder_topics=()) -> str | None:
+        """Wait (wall time) for the controller's services and the first flight state, and, when
+        ``recorder_topics`` are given, until the recorder has messages of each (so that the bag holds
+        the flight from before arming: what a replay through the controller needs)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             _spin_once(self, timeout_sec=0.1)
-            if self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values()):
+            if (self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values())
+                    and not self.recorder_missing(recorder_topics)):
                 return None
         missing = [n for n, c in self.clients_.items() if not c.service_is_ready()]
         return f"controller not ready after {timeout_s} s (services missing: {missing or 'none'}, " \
-               f"flight state {self.state})"
+               f"flight state {self.state}, recorder lacks {self.recorder_missing(recorder_topics) or 'nothing'})"
 
     def execute(self, a: Action) -> None:
         if a.kind in SERVICES:

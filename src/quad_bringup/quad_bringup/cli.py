@@ -6,6 +6,7 @@
     quadfly paper loop --out DIR          Sec. III-C, figures + metrics.json
     quadfly paper notes                   the measurements quoted in docs/paper-notes.md
     quadfly bench sim                     speed of the 1 kHz closed loop and of each core step
+    quadfly bag info|salvage|rerun|plot   flight data (quad_flight_data.cli)
 """
 from __future__ import annotations
 
@@ -50,7 +51,8 @@ def _fly(args) -> int:
                           jitter_s=args.jitter, corruption=args.corruption, garbage_per_s=args.garbage,
                           shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding)
     s = fly.fly(Path(args.out), sim_files, ctrl_files, args.mission or d / "mission.yaml", args.domain_id,
-                args.timeout, progress=not args.quiet, hil=hil, key_file=Path(args.key_file) if args.key_file else None)
+                args.timeout, progress=not args.quiet, hil=hil, key_file=Path(args.key_file) if args.key_file else None,
+                record=not args.no_record, recorder_files=args.recorder)
     fly.print_summary(s)
     print(f"summary.json, plots and logs in {args.out}/", file=sys.stderr)
     return 0 if s["result"] == "success" else 1
@@ -111,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "else a random one in 100-199)")
     pf.add_argument("--timeout", type=float, default=600.0, help="wall-time limit of the mission [s]")
     pf.add_argument("--quiet", action="store_true")
+    pf.add_argument("--no-record", action="store_true", help="do not record the flight into DIR/bag")
+    pf.add_argument("--recorder", action="append", help="params file(s) of quad_recorder (default "
+                                                        "config/recorder.yaml; bag_path is DIR/bag)")
     h = pf.add_argument_group("hardware in the loop (--hil): controller -> bridge -> MAVLink -> onboard stage -> sim")
     h.add_argument("--hil", action="store_true", help="fly through the bridge, a real MAVLink link and the emulated "
                    "onboard PWM stage (the sim in real time)")
@@ -175,11 +180,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-mission", action="store_true", help="skip the lockstep mission")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
+    from quad_flight_data.cli import add_commands as add_bag_commands
+    add_bag_commands(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "bag_cmd", None):
+        from quad_flight_data.cli import run
+        return run(args)
     try:
         return args.func(args)
     except (ConfigError, FileNotFoundError, ValueError, RuntimeError) as e:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from quad_common.config import ConfigError
 
-from . import config, flight_plots
+from . import config
 from .mission import Mission
 from .processes import NodeSpec, ProcessGroup, executable
 
@@ -108,9 +108,16 @@ def start_hil(group: ProcessGroup, out: Path, hil: HilSpec, key_file: Path) -> t
 
 def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = None,
         wall_timeout_s: float = 600.0, ctrl_overrides=None, sim_overrides=None, progress: bool = True,
-        hil: HilSpec | None = None, key_file: Path | None = None, on_flying=None) -> dict:
-    """``on_flying(group, node)``: called once when the controller reports FLYING (tests inject faults)."""
+        hil: HilSpec | None = None, key_file: Path | None = None, on_flying=None,
+        record: bool = True, recorder_files=None, recorder_overrides=None) -> dict:
+    """``on_flying(group, node)``: called once when the controller reports FLYING (tests inject faults).
+    ``record``: every topic into ``out/bag`` (quad_recorder, config/recorder.yaml); the plots then
+    come from that bag."""
     out.mkdir(parents=True, exist_ok=True)
+    bag_dir = out / "bag"
+    if record and bag_dir.exists():
+        raise ConfigError(f"{bag_dir} exists already (a bag is never overwritten): give another --out")
+    recorder_files = list(recorder_files or [config.config_dir() / "recorder.yaml"])
     sim_overrides = dict(sim_overrides or {})
     if hil is not None:
         d = config.config_dir()
@@ -144,6 +151,10 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     wall0 = time.monotonic()
     try:
         bridge_over = {}
+        if record:      # first, so that it sees the other nodes' topics appear
+            group.start(NodeSpec("recorder", "quad_recorder", recorder_files,
+                                 {"bag_path": str(bag_dir), "use_sim_time": "true" if lockstep else "false",
+                                  **(recorder_overrides or {})}))
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
@@ -156,7 +167,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         ros_init()
         ros_started = True
         node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
-        why = node.wait_ready(60.0)
+        base = f"/vrpn_mocap/{sim_p.rigid_body}"
+        why = node.wait_ready(60.0, (f"{base}/pose", f"{base}/twist", "/command_wrench") if record else ())
         dead = group.dead()
         if dead:
             why = "node(s) exited: " + ", ".join(f"{n} (code {c}):\n{group.log_tail(n)}" for n, c in dead.items())
@@ -199,7 +211,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         _say("[fly] interrupted: stopping the nodes")
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        group.stop_all()
+        group.stop_all(last=("recorder",))
         signal.signal(signal.SIGTERM, old_term)
         rec = node.rec if node is not None else {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         extra = {"transitions": node.transitions, "diagnostics": node.diagnostics} if node is not None else {}
@@ -213,12 +225,30 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     sim_t = s["duration_s"] if s["phases"] else 0.0
     s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
              sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
-    s["plots"] = [str(p.name) for p in flight_plots.flight(rec, out, s["phases"])]
+    s["plots"] = _plots(out, bag_dir if record else None, rec, s)
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
     with open(out / "recording.json", "w") as f:
         json.dump(rec, f)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     return s
+
+
+def _plots(out: Path, bag_dir: Path | None, rec: dict, s: dict) -> list[str]:
+    """From the bag when there is one (the figures then show what was recorded), else from what the
+    mission client saw."""
+    from quad_flight_data import flight_log, plots
+    from quad_flight_data.bag_format import BagError
+    if bag_dir is not None:
+        s["bag"] = str(bag_dir)
+        try:
+            from quad_flight_data.cli import plot_bag
+            s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True)
+            return sorted(p.name for p in out.glob("*.png"))
+        except BagError as e:
+            s["bag_error"] = str(e)
+            _say(f"[fly] the bag cannot be read ({e}); plots from the mission client instead")
+    log = flight_log.from_mission_record(rec)
+    return [p.name for p in plots.figures(log, out, s["phases"])]
 
 
 def print_summary(s: dict) -> None:

@@ -79,9 +79,18 @@ class ProcessGroup:
         if p.poll() is None:
             os.killpg(p.pid, sig)
 
-    def stop_all(self, grace_s: float = 5.0) -> None:
+    def stop_all(self, grace_s: float = 5.0, last: tuple[str, ...] = ()) -> None:
+        """SIGINT, then SIGTERM, then SIGKILL; the processes named in ``last`` (the recorder) only
+        after all the others have gone, so that they see everything until the end."""
+        first = {n: p for n, p in self.procs.items() if n not in last}
+        self._stop(list(first.values()), grace_s)
+        self._stop([p for n, p in self.procs.items() if n in last], grace_s)
+        for log in self._logs:
+            log.close()
+
+    def _stop(self, procs, grace_s: float) -> None:
         for sig, wait in ((signal.SIGINT, grace_s), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            alive = [p for p in self.procs.values() if p.poll() is None]
+            alive = [p for p in procs if p.poll() is None]
             if not alive:
                 break
             for p in alive:
@@ -95,8 +104,6 @@ class ProcessGroup:
                     p.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     pass
-        for log in self._logs:
-            log.close()
 
     def log_tail(self, name: str, lines: int = 20) -> str:
         try:

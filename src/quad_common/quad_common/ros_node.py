@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, from_params, param_specs
+from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the nodes)
 
 T = TypeVar("T")
 
@@ -41,16 +42,6 @@ def latched_qos(depth: int = 1) -> QoSProfile:
 
 
 LATCHED_QOS = latched_qos(1)
-
-
-def stamp_to_s(stamp) -> float:
-    """builtin_interfaces Time/Duration -> seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
-def set_stamp(stamp, t_s: float) -> None:
-    """Seconds -> an existing Time/Duration field, rounded to the nanosecond."""
-    stamp.sec, stamp.nanosec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
 
 
 # Parameters rclpy declares on every node by itself.

@@ -10,6 +10,8 @@ Topics (REP 103: world ENU, body FLU, SI):
   out  flight_state         std_msgs/String (latched)     DISARMED, ARMED, TAKING_OFF, FLYING, ...
   out  ~/transitions        std_msgs/String  every supervisor transition:
                             "t=<s> <STATE>/<FAILSAFE> -> <STATE>/<FAILSAFE>: <reason>"
+  out  ~/requests           std_msgs/String (latched, depth 100)  every request applied, as JSON
+                            (request_log.py): what a bag needs to replay the flight through the core
   out  ~/s_q ~/sigma ~/tau_a ~/tau_p   geometry_msgs/Vector3Stamped  (paper body frame A = FRD)
   out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
   out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
@@ -34,7 +36,7 @@ from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParam
 
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
-from .setpoints import Sampled
+from .request_log import Request
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source")
@@ -62,6 +64,7 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
+        self.pub_requests = self.create_publisher(String, "~/requests", latched_qos(100))
         if p.publish_internal_signals:
             self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
             self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
@@ -70,8 +73,9 @@ class ControllerNode(Node):
             self.pub_qe = self.create_publisher(QuaternionStamped, "~/attitude_error", 10)
             self.pub_ref = self.create_publisher(PoseStamped, "~/reference", 10)
         for name, fn in (("arm", self.core.arm), ("disarm", self.core.disarm), ("takeoff", self.core.takeoff),
-                         ("land", self.core.land), ("~/start_trajectory", self.core.start_builtin)):
-            self.create_service(Trigger, name, self._trigger(name, fn))
+                         ("land", self.core.land), ("start_trajectory", self.core.start_builtin)):
+            self.create_service(Trigger, "~/start_trajectory" if name == "start_trajectory" else name,
+                                self._trigger(name, fn))
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_timer(p.watchdog_period_s, self._on_watchdog)
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
@@ -87,6 +91,12 @@ class ControllerNode(Node):
         self._stamps[t_s] = stamp
         if len(self._stamps) > 16:
             del self._stamps[next(iter(self._stamps))]
+
+    def _log_request(self, now_s: float, name: str, ok: bool, message: str, msg_stamp=None) -> None:
+        last = self.core.input.last
+        self.pub_requests.publish(String(data=Request(
+            now_s, None if last is None else last.stamp_s, name, ok, message,
+            None if msg_stamp is None else msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec).to_json()))
 
     def _on_params(self, p: ControllerParams) -> None:
         self.core.set_params(p)          # atomic between two steps: callbacks are serialised
@@ -173,7 +183,9 @@ class ControllerNode(Node):
 
     def _trigger(self, name, fn):
         def cb(request, response):
-            response.success, response.message = fn(self._now())
+            now = self._now()
+            response.success, response.message = fn(now)
+            self._log_request(now, name, response.success, response.message)
             if response.success:
                 self.get_logger().info(f"{name}: accepted: {response.message}")
             else:
@@ -183,39 +195,25 @@ class ControllerNode(Node):
         return cb
 
     def _on_estop(self, request, response):
-        (response.success, response.message), cmd = self.core.emergency_stop(self._now())
+        now = self._now()
+        (response.success, response.message), cmd = self.core.emergency_stop(now)
+        self._log_request(now, "emergency_stop", response.success, response.message)
         self._publish(cmd)      # motors off now, not at the next pose
         self.get_logger().error("emergency_stop: motors off")
         return response
 
     def _on_command_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
-        if msg.header.frame_id not in ("", self.params.value.input.world_frame_id):
-            self.core.refused_setpoints += 1
-            self.get_logger().warning(f"command_pose refused: frame_id {msg.header.frame_id!r}")
-            return
-        ok, why = self.core.set_pose_setpoint((p.x, p.y, p.z), self._now())
+        now = self._now()
+        ok, why = self.core.command_pose(msg.header.frame_id, (p.x, p.y, p.z), now)
+        self._log_request(now, "command_pose", ok, why, msg.header.stamp)
         if not ok:
             self.get_logger().warning(f"command_pose refused: {why}")
 
     def _on_command_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        try:
-            times = [stamp_to_s(pt.time_from_start) for pt in msg.points]
-            pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
-                   for pt in msg.points]
-            vel = None
-            if all(pt.velocities for pt in msg.points):
-                vel = [(pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z)
-                       for pt in msg.points]
-            if not all(math.isfinite(v) for pt in pos for v in pt):
-                raise ValueError("non-finite point")
-            traj = Sampled(times, pos, vel)
-        except (IndexError, ValueError) as e:
-            self.core.refused_setpoints += 1
-            self.get_logger().warning(f"command_trajectory refused: {e}")
-            return
-        start = stamp_to_s(msg.header.stamp) or self._now()
-        ok, why = self.core.set_trajectory(traj, start, self._now())
+        now = self._now()
+        ok, why = self.core.command_trajectory(msg, now)
+        self._log_request(now, "command_trajectory", ok, why, msg.header.stamp)
         if not ok:
             self.get_logger().warning(f"command_trajectory refused: {why}")
 

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from quad_common.config import Validated, param
+from quad_common.stamps import stamp_to_s
 
 from . import frames
 from .gains import SosmGains
@@ -146,6 +147,33 @@ class FlightCore:
             return False, f"{self.state.value}: trajectories are taken in FLYING"
         self._start(traj, start_s)
         return True, "ok"
+
+    def command_pose(self, frame_id: str, pos_enu: Vec3, now_s: float) -> tuple[bool, str]:
+        """A command_pose message (REP 147): the world frame or none."""
+        if frame_id not in ("", self.params.input.world_frame_id):
+            self.refused_setpoints += 1
+            return False, f"frame_id {frame_id!r}"
+        return self.set_pose_setpoint(pos_enu, now_s)
+
+    def command_trajectory(self, msg, now_s: float) -> tuple[bool, str]:
+        """A command_trajectory message: anything shaped like trajectory_msgs/MultiDOFJointTrajectory
+        (the node's rclpy message, or the same message decoded from a bag). Starts at its header
+        stamp (now when zero); velocities are used when every point has one."""
+        try:
+            times = [stamp_to_s(pt.time_from_start) for pt in msg.points]
+            pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
+                   for pt in msg.points]
+            vel = None
+            if all(len(pt.velocities) for pt in msg.points):
+                vel = [(pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z)
+                       for pt in msg.points]
+            if not all(math.isfinite(v) for pt in pos for v in pt):
+                raise ValueError("non-finite point")
+            traj = Sampled(times, pos, vel)
+        except (IndexError, ValueError) as e:
+            self.refused_setpoints += 1
+            return False, str(e)
+        return self.set_trajectory(traj, stamp_to_s(msg.header.stamp) or now_s, now_s)
 
     def start_builtin(self, now_s: float) -> tuple[bool, str]:
         src = make_builtin(self.params.trajectory, self.input.last.pos_enu)

@@ -1,0 +1,191 @@
+"""ROS 2 nodes of flight data: the only file here touching rclpy.
+
+quad_recorder  records topics of the graph into a rosbag2 bag (recorder.py, bag_writer.py):
+               subscribes raw (no deserialisation) with a QoS matching what the publishers offer;
+               out /diagnostics (per-topic counts, refused topics, file). SIGINT/SIGTERM close the bag.
+quad_player    plays a bag onto the graph with its recorded timing and QoS (player.py), optional /clock.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from quad_common.ros_node import NodeParams, diagnostics, run_node
+from quad_common.config import ConfigError
+
+from .bag_format import BagError
+from .bag_reader import Bag
+from .player import PlayerParams, Schedule, publisher_qos
+from .recorder import OfferedQos, Recorder, RecorderParams
+
+
+def message_class(msgtype: str):
+    """geometry_msgs/msg/PoseStamped -> the Python class, or None when that package is not installed."""
+    try:
+        pkg, kind, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+def _qos(reliable: bool, transient_local: bool, depth: int) -> QoSProfile:
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
+                      history=HistoryPolicy.KEEP_LAST, depth=depth)
+
+
+class RecorderNode(Node):
+    def __init__(self):
+        super().__init__("quad_recorder")
+        self.params = NodeParams(self, RecorderParams, read_only=tuple(f for f in RecorderParams.__dataclass_fields__))
+        p = self.params.value
+        self.rec = Recorder(p, custom_data={"recorded_by": "quad_recorder"})
+        self._subs = {}
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(p.discovery_period_s, self._discover)
+        self.create_timer(max(0.01, min(0.1, p.flush_period_s or 0.1)), self.rec.poll)
+        self.create_timer(1.0, self._diagnostics)
+        self._discover()
+        self.get_logger().info(f"recording into {self.rec.path} ({p.storage}), topics: {p.topics}")
+
+    def _discover(self) -> None:
+        for topic, types in self.get_topic_names_and_types():
+            if not self.rec.wants(topic):
+                continue
+            pubs = [i for i in self.get_publishers_info_by_topic(topic) if i.node_name != self.get_name()]
+            if not pubs:
+                continue                         # nothing to record yet: look again later
+            if len(types) != 1:
+                self.rec.refused[topic] = f"several types on one topic: {types}"
+                self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
+                continue
+            cls = message_class(types[0])
+            if cls is None:
+                self.rec.refused[topic] = f"type {types[0]} is not installed"
+                self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
+                continue
+            offered = [OfferedQos(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+                                  i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                                  int(i.qos_profile.depth)) for i in pubs]
+            sub_qos = self.rec.add_topic(topic, types[0], offered)
+            if sub_qos is None:
+                self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
+                continue
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic: self.rec.on_message(t, self.get_clock().now().nanoseconds, data),
+                _qos(*sub_qos, self.rec.params.queue_depth), raw=True)
+            self.get_logger().info(f"recording {topic} ({types[0]}, {'reliable' if sub_qos[0] else 'best effort'}"
+                                   f"{', transient local' if sub_qos[1] else ''})")
+
+    def _diagnostics(self) -> None:
+        counts = self.rec.counts()
+        kv = {f"count {t}": str(n) for t, n in counts.items()}
+        kv.update({f"refused {t}": why for t, why in self.rec.refused.items()})
+        kv["bag"] = str(self.rec.path)
+        kv["files"] = str(len(self.rec.writer.info.files))
+        missing = self.rec.missing()
+        level = DiagnosticStatus.WARN if (missing or self.rec.refused) else DiagnosticStatus.OK
+        msg = f"{sum(counts.values())} messages on {len(counts)} topics"
+        if missing:
+            msg += f"; not yet seen: {' '.join(missing)}"
+        self.pub_diag.publish(diagnostics(f"{self.get_name()}: recording", str(self.rec.path), level, msg, kv,
+                                          self.get_clock().now().to_msg()))
+
+    def close(self) -> None:
+        path = self.rec.close()
+        # the context is already shut down here: rosout is gone, stderr is not
+        print(f"[quad_recorder] closed {path}: {sum(self.rec.counts().values())} messages", file=sys.stderr)
+
+
+class PlayerNode(Node):
+    def __init__(self):
+        super().__init__("quad_player")
+        self.params = NodeParams(self, PlayerParams, read_only=tuple(f for f in PlayerParams.__dataclass_fields__))
+        p = self.params.value
+        self.bag = Bag(p.bag_path)
+        self.schedule = Schedule(self.bag, p)
+        self.pubs = {}
+        for w in self.bag.warnings:
+            self.get_logger().warning(w)
+        for topic in self.schedule.topics:
+            meta = self.bag.topics[topic]
+            cls = message_class(meta.msgtype)
+            if cls is None:
+                self.get_logger().warning(f"{self.bag.path}: not playing {topic}: type {meta.msgtype} "
+                                          "is not installed")
+                continue
+            reliable, latched, depth, note = publisher_qos(meta.offered_qos)
+            if note:
+                self.get_logger().warning(f"{topic}: {note}")
+            out = self.schedule.out_topic(topic)
+            self.pubs[topic] = self.create_publisher(cls, out, _qos(reliable, latched, depth))
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p.publish_clock else None
+        self.played = 0
+        self.get_logger().info(f"playing {self.bag.path}: {len(self.pubs)} topics at rate {p.rate}")
+
+    def _publish_clock(self, t_ns: int) -> None:
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        self.pub_clock.publish(c)
+
+    def play(self, executor_spin_once) -> None:
+        p = self.params.value
+        end = time.monotonic() + p.start_delay_s
+        while time.monotonic() < end:
+            executor_spin_once(0.05)
+        while True:
+            t0 = time.monotonic()
+            last_clock = -1e9
+            for m in self.schedule.one_pass():
+                due = t0 + m.due_s
+                while True:
+                    now = time.monotonic()
+                    if self.pub_clock is not None and p.clock_period_s and now - last_clock >= p.clock_period_s:
+                        # bag time now, between messages
+                        self._publish_clock(self.schedule.t_first_ns + int((now - t0) * p.rate * 1e9))
+                        last_clock = now
+                    if now >= due:
+                        break
+                    executor_spin_once(min(due - now, p.clock_period_s or 0.05, 0.05))
+                if self.pub_clock is not None:
+                    self._publish_clock(m.t_ns)
+                pub = self.pubs.get(m.source_topic)
+                if pub is not None:
+                    pub.publish(m.data)
+                    self.played += 1
+            if not p.loop:
+                break
+        self.get_logger().info(f"played {self.played} messages")
+
+
+def _spin_player(node: PlayerNode) -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        node.play(lambda t: ex.spin_once(timeout_sec=t))
+        if not node.params.value.exit_at_end:
+            while rclpy.ok():
+                ex.spin_once(timeout_sec=0.1)
+    finally:
+        ex.remove_node(node)
+
+
+def recorder_main(args=None) -> int:
+    return run_node(RecorderNode, "quad_recorder", args, on_exit=lambda n: n.close(),
+                    config_errors=(ConfigError, BagError))
+
+
+def player_main(args=None) -> int:
+    return run_node(PlayerNode, "quad_player", args, spin=_spin_player, config_errors=(ConfigError, BagError))
+
+
+if __name__ == "__main__":
+    sys.exit(recorder_main())

@@ -1,0 +1,306 @@
+"""Replay a recorded flight through the controller core (``FlightCore``), offline, with a given
+parameter set, and compare what it commands with what was recorded.
+
+Inputs taken from the bag: the motion capture (``/vrpn_mocap/<rigid_body>/pose`` and ``/twist``), the
+controller's request log (``/<controller>/requests``: arm, take-off, setpoints, ... with the moment each
+was applied, see ``quad_sosm_control.request_log``) and the ``command_pose``/``command_trajectory``
+messages it refers to, and the watchdog's own commands (a ``command_wrench`` whose stamp is no
+motion-capture stamp: the controller's clock at a failsafe tick).
+
+Order: motion-capture messages by header stamp (pose before twist, as published), each handled at
+``now`` = its stamp; each request right after the sample it names as ``after``; watchdog ticks at
+their stamps, between the samples. ``now`` is the one input the bag cannot give exactly: the
+controller's clock when the sample arrived. It only enters through the mocap age against the
+failsafe thresholds (0.1 s and more), which a sample delivered with the usual milliseconds of
+latency never crosses; the log time is no substitute (a recorder busy with a backlog logs a sample
+well after the controller used it: 150 ms measured in a lockstep flight at 2.3x real time). With the flight's parameters every command is reproduced bit for bit; with
+other parameters the report says what would have been commanded instead, open loop (the vehicle's
+recorded motion does not react to the replayed commands).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from quad_common.stamps import stamp_to_ns, stamp_to_s
+from quad_sosm_control.flight_core import Command, ControllerParams, FlightCore
+from quad_sosm_control.mocap_input import PoseIn, TwistIn
+from quad_sosm_control.request_log import Request
+
+from .bag_format import BagError
+from .bag_reader import Bag
+
+WRENCH_FIELDS = ("thrust_n", "torque_x_nm", "torque_y_nm", "torque_z_nm")
+SIGNALS = ("sigma", "s_q", "tau_a", "tau_p")          # controller ~/<name>, Vector3Stamped, frame A
+
+
+@dataclass
+class FieldDiff:
+    n: int = 0
+    max_abs: float = 0.0
+    sum_sq: float = 0.0
+    first_divergence_s: float | None = None          # stamp [s] of the first |difference| > tolerance
+
+    def add(self, t_s: float, d: float, tol: float) -> None:
+        self.n += 1
+        a = abs(d) if math.isfinite(d) else math.inf
+        self.max_abs = max(self.max_abs, a)
+        self.sum_sq += a * a
+        if a > tol and self.first_divergence_s is None:
+            self.first_divergence_s = t_s
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.sum_sq / self.n) if self.n else 0.0
+
+
+@dataclass
+class RerunReport:
+    bag: str
+    tolerance: float
+    t0_s: float
+    fields: dict[str, FieldDiff] = field(default_factory=dict)     # "topic field" -> diff
+    commands_recorded: int = 0
+    commands_replayed: int = 0
+    only_recorded: int = 0             # recorded commands the replay did not produce
+    only_replayed: int = 0
+    requests: int = 0
+    requests_unplaced: int = 0
+    requests_changed: list[str] = field(default_factory=list)    # a request answered differently
+    states_recorded: list[str] = field(default_factory=list)
+    states_replayed: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def identical(self) -> bool:
+        return (self.only_recorded == 0 and self.only_replayed == 0 and not self.requests_changed
+                and self.states_recorded == self.states_replayed
+                and all(f.max_abs <= self.tolerance for f in self.fields.values()))
+
+    def as_dict(self) -> dict:
+        return {"bag": self.bag, "identical": self.identical, "tolerance": self.tolerance,
+                "commands_recorded": self.commands_recorded, "commands_replayed": self.commands_replayed,
+                "only_recorded": self.only_recorded, "only_replayed": self.only_replayed,
+                "requests": self.requests, "requests_unplaced": self.requests_unplaced,
+                "requests_changed": self.requests_changed,
+                "states_recorded": self.states_recorded, "states_replayed": self.states_replayed,
+                "fields": {k: {"n": f.n, "max_abs": f.max_abs, "rms": f.rms,
+                               "first_divergence_s": None if f.first_divergence_s is None
+                               else f.first_divergence_s - self.t0_s} for k, f in self.fields.items()},
+                "warnings": self.warnings}
+
+    def markdown(self) -> str:
+        verdict = "**identical**" if self.identical else "**differs**"
+        lines = [f"# Replay of `{self.bag}` through the controller core: {verdict}", "",
+                 f"commands recorded {self.commands_recorded}, replayed {self.commands_replayed} "
+                 f"(only recorded {self.only_recorded}, only replayed {self.only_replayed}); "
+                 f"requests {self.requests} ({self.requests_unplaced} placed by time)", "",
+                 "| topic field | n | max abs diff | RMS diff | first divergence [s after start] |",
+                 "|---|---:|---:|---:|---:|"]
+        for k, f in self.fields.items():
+            fd = "—" if f.first_divergence_s is None else f"{f.first_divergence_s - self.t0_s:.3f}"
+            lines.append(f"| {k} | {f.n} | {f.max_abs:.3e} | {f.rms:.3e} | {fd} |")
+        if self.states_recorded != self.states_replayed:
+            lines += ["", f"flight states recorded: {' → '.join(self.states_recorded)}",
+                      f"flight states replayed: {' → '.join(self.states_replayed)}"]
+        for r in self.requests_changed:
+            lines.append(f"- request answered differently: {r}")
+        for w in self.warnings:
+            lines.append(f"- warning: {w}")
+        return "\n".join(lines) + "\n"
+
+
+def _dedupe(states: list[str]) -> list[str]:
+    out = []
+    for s in states:
+        if not out or out[-1] != s:
+            out.append(s)
+    return out
+
+
+def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_controller",
+          tolerance: float = 0.0, progress=None) -> RerunReport:
+    rb = params.rigid_body
+    t_pose, t_twist = f"/vrpn_mocap/{rb}/pose", f"/vrpn_mocap/{rb}/twist"
+    t_req, t_cmd = f"/{controller_node}/requests", "/command_wrench"
+    t_sig = {s: f"/{controller_node}/{s}" for s in SIGNALS}
+    needed = [t_pose, t_cmd] + ([t_twist] if params.input.velocity_source == "twist" else [])
+    missing = [t for t in needed if t not in bag.topics]
+    if missing:
+        raise BagError(f"{bag.path}: cannot replay through the controller: topics {missing} are not in the bag")
+    rep = RerunReport(str(bag.path), tolerance, bag.start_ns * 1e-9)
+    if t_req not in bag.topics:
+        rep.warnings.append(f"{t_req} not recorded: no arming or take-off to replay (a bag of an older controller?)")
+
+    # --- read ----------------------------------------------------------------------------------
+    mocap: list[tuple[int, int, str, object]] = []   # (stamp ns, 0 pose / 1 twist, topic, msg)
+    recorded: dict[int, tuple[float, ...]] = {}     # command stamp ns -> (thrust, tx, ty, tz)
+    signals: dict[str, dict[int, tuple[float, float, float]]] = {s: {} for s in SIGNALS}
+    requests: list[Request] = []
+    setpoint_msgs: dict[tuple[str, int], object] = {}
+    topics = [t for t in [t_pose, t_twist, t_req, t_cmd, "/command_pose", "/command_trajectory",
+                          "/flight_state", *t_sig.values()] if t in bag.topics]
+    for topic, t_ns, msg in bag.decoded(topics):
+        if topic in (t_pose, t_twist):
+            mocap.append((stamp_to_ns(msg.header.stamp), 0 if topic == t_pose else 1, topic, msg))
+        elif topic == t_cmd:
+            w = msg.wrench
+            recorded[stamp_to_ns(msg.header.stamp)] = (w.force.z, w.torque.x, w.torque.y, w.torque.z)
+        elif topic == t_req:
+            try:
+                requests.append(Request.from_json(msg.data))
+            except ValueError as e:
+                rep.warnings.append(f"{t_req}: {e}")
+        elif topic in ("/command_pose", "/command_trajectory"):
+            setpoint_msgs[(topic[1:], stamp_to_ns(msg.header.stamp))] = msg
+        elif topic == "/flight_state":
+            rep.states_recorded.append(msg.data)
+        else:
+            name = topic.rsplit("/", 1)[1]
+            v = msg.vector
+            signals[name][stamp_to_ns(msg.header.stamp)] = (v.x, v.y, v.z)
+    rep.warnings.extend(bag.warnings)
+    mocap.sort(key=lambda e: (e[0], e[1]))
+    if mocap:       # commands from before the recorder had all of the motion capture cannot be replayed
+        kinds = {0} | ({1} if params.input.velocity_source == "twist" else set())
+        seen: dict[int, set] = {}
+        for ns, k, _, _ in mocap:
+            seen.setdefault(ns, set()).add(k)
+        first = min((ns for ns, ks in seen.items() if ks >= kinds), default=mocap[0][0])
+        early = [ns for ns in recorded if ns < first]
+        for ns in early:
+            del recorded[ns]
+        if early:
+            rep.warnings.append(f"{len(early)} commands stamped before the first complete motion-capture sample "
+                                f"in the bag: not compared")
+    rep.commands_recorded = len(recorded)
+    rep.requests = len(requests)
+
+    mocap_stamps = {e[0] for e in mocap}
+    estops = {int(round(r.t_s * 1e9)) for r in requests if r.name == "emergency_stop"}
+    ticks = sorted(ns for ns in recorded if ns not in mocap_stamps and ns not in estops)
+
+    # --- replay --------------------------------------------------------------------------------
+    core = FlightCore(params)
+    replayed: dict[int, tuple[float, ...]] = {}
+    replayed_sig: dict[str, dict[int, tuple[float, float, float]]] = {s: {} for s in SIGNALS}
+    states = [core.state.value]
+    stamp_ns_of: dict[float, int] = {}
+
+    def emit(cmd: Command | None) -> None:
+        if cmd is None:
+            return
+        ns = stamp_ns_of.get(cmd.stamp_s, int(round(cmd.stamp_s * 1e9)))
+        replayed[ns] = (float(cmd.thrust_n), *(float(v) for v in cmd.torque_flu))
+        if cmd.output is not None:
+            o = cmd.output
+            for s, v in (("sigma", o.sigma), ("s_q", o.s_q), ("tau_a", o.tau_a), ("tau_p", o.tau_p)):
+                replayed_sig[s][ns] = tuple(v)
+
+    def note_state() -> None:
+        if core.state.value != states[-1]:
+            states.append(core.state.value)
+
+    by_after: dict[float | None, list[Request]] = {}
+    for r in requests:
+        by_after.setdefault(r.after_s, []).append(r)
+    mocap_after = {stamp_to_s(e[3].header.stamp) for e in mocap}
+    for a in list(by_after):
+        if a is not None and a not in mocap_after:
+            rep.requests_unplaced += len(by_after[a])
+
+    def apply(r: Request) -> None:
+        name = r.name
+        if name == "emergency_stop":
+            (ok, msg), cmd = core.emergency_stop(r.t_s)
+            emit(cmd)
+        elif name in ("command_pose", "command_trajectory"):
+            m = setpoint_msgs.get((name, r.msg_stamp_ns))
+            if m is None:
+                rep.warnings.append(f"{name} at t={r.t_s:.3f}: its message is not in the bag")
+                return
+            if name == "command_pose":
+                p = m.pose.position
+                ok, msg = core.command_pose(m.header.frame_id, (p.x, p.y, p.z), r.t_s)
+            else:
+                ok, msg = core.command_trajectory(m, r.t_s)
+        else:
+            fn = {"arm": core.arm, "disarm": core.disarm, "takeoff": core.takeoff, "land": core.land,
+                  "start_trajectory": core.start_builtin}[name]
+            ok, msg = fn(r.t_s)
+        if ok != r.ok:
+            rep.requests_changed.append(f"{name} at t={r.t_s - rep.t0_s:.3f} s: recorded "
+                                        f"{'ok' if r.ok else 'refused'} ({r.message}), replayed "
+                                        f"{'ok' if ok else 'refused'} ({msg})")
+        note_state()
+
+    # Requests whose sample is missing from the bag go in by their time, with the ticks.
+    timed = sorted([(ns * 1e-9, "tick", None) for ns in ticks] +
+                   [(r.t_s, "request", r) for a, rs in by_after.items() if a is not None and a not in mocap_after
+                    for r in rs], key=lambda e: e[0])
+    for r in by_after.get(None, []):
+        apply(r)
+    ti = 0
+    last_seen = None
+    n = len(mocap)
+    for i, (t_ns, _, topic, m) in enumerate(mocap):
+        s = stamp_to_s(m.header.stamp)
+        now = s
+        while ti < len(timed) and timed[ti][0] <= now:
+            t, kind, r = timed[ti]
+            if kind == "tick":
+                emit(core.tick(t))
+            else:
+                apply(r)
+            note_state()
+            ti += 1
+        stamp_ns_of[s] = t_ns
+        if topic == t_pose:
+            p, o = m.pose.position, m.pose.orientation
+            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), now))
+        else:
+            v, w = m.twist.linear, m.twist.angular
+            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), now))
+        note_state()
+        last = core.input.last
+        if last is not None and last.stamp_s != last_seen:
+            last_seen = last.stamp_s
+            for r in by_after.pop(last_seen, []):
+                apply(r)
+        if progress and i % 2000 == 0:
+            progress(i / max(1, n))
+    for t, kind, r in timed[ti:]:
+        emit(core.tick(t)) if kind == "tick" else apply(r)
+        note_state()
+    rep.commands_replayed = len(replayed)
+    rep.states_replayed = _dedupe(states)
+    rep.states_recorded = _dedupe(rep.states_recorded) if rep.states_recorded else rep.states_replayed[:0]
+    if not rep.states_recorded:
+        rep.states_replayed = []
+
+    # --- compare -------------------------------------------------------------------------------
+    for f in WRENCH_FIELDS:
+        rep.fields[f"command_wrench {f}"] = FieldDiff()
+    for ns in sorted(set(recorded) | set(replayed)):
+        a, b = recorded.get(ns), replayed.get(ns)
+        if a is None:
+            rep.only_replayed += 1
+            continue
+        if b is None:
+            rep.only_recorded += 1
+            continue
+        for f, x, y in zip(WRENCH_FIELDS, a, b):
+            rep.fields[f"command_wrench {f}"].add(ns * 1e-9, y - x, tolerance)
+    for s in SIGNALS:
+        if not signals[s]:
+            continue
+        fd = [FieldDiff(), FieldDiff(), FieldDiff()]
+        for ns, a in sorted(signals[s].items()):
+            b = replayed_sig[s].get(ns)
+            if b is None:
+                continue
+            for k in range(3):
+                fd[k].add(ns * 1e-9, b[k] - a[k], tolerance)
+        for k, axis in enumerate("xyz"):
+            rep.fields[f"{s} {axis}"] = fd[k]
+    return rep
