@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import platform
+from pathlib import Path
 import time
 
 from quad_sim_node.rigid_body import PlantState, RigidBodyPlant
@@ -59,7 +60,7 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     import os
     import random
     import tempfile
-    from pathlib import Path
+
 
     import numpy as np
 
@@ -85,10 +86,12 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
         res.update(latency_samples=int(len(lat)), latency_p50_ms=float(np.percentile(lat, 50)),
                    latency_p99_ms=float(np.percentile(lat, 99)), latency_max_ms=float(lat.max()))
         if fly_mission:
-            s = fly.fly(Path(tmp) / "fly", [d / "paper_vehicle.yaml", d / "sim_flight.yaml"],
-                        [d / "controller_flight_75hz.yaml"], d / "mission.yaml", progress=False)
-            res.update(mission_result=s["result"], mission_sim_s=s["duration_s"], mission_wall_s=s["wall_s"],
-                       lockstep_sim_s_per_wall_s=s["sim_s_per_wall_s"])
+            for record, key in ((False, ""), (True, "recorded_")):
+                s = fly.fly(Path(tmp) / f"fly{key}", [d / "paper_vehicle.yaml", d / "sim_flight.yaml"],
+                            [d / "controller_flight_75hz.yaml"], d / "mission.yaml", progress=False, record=record)
+                res.update({f"{key}mission_result": s["result"], f"{key}mission_sim_s": s["duration_s"],
+                            f"{key}mission_wall_s": s["wall_s"],
+                            f"{key}lockstep_sim_s_per_wall_s": s["sim_s_per_wall_s"]})
     return res
 
 
@@ -96,9 +99,11 @@ def print_ros(res: dict) -> None:
     print(f"quadfly bench ros  (Python {res['python']}, {res['machine']})")
     print(f"  pose -> command_wrench through sosm_controller, 75 Hz, {res['latency_samples']} samples: "
           f"p50 {res['latency_p50_ms']:.2f} ms, p99 {res['latency_p99_ms']:.2f} ms, max {res['latency_max_ms']:.2f} ms")
-    if "lockstep_sim_s_per_wall_s" in res:
-        print(f"  lockstep mission ({res['mission_result']}): {res['mission_sim_s']:.1f} s simulated in "
-              f"{res['mission_wall_s']:.1f} s wall = {res['lockstep_sim_s_per_wall_s']:.2f} simulated s per wall s")
+    for key, what in (("", "lockstep mission"), ("recorded_", "lockstep mission, recorded (quad_recorder)")):
+        if f"{key}lockstep_sim_s_per_wall_s" in res:
+            print(f"  {what} ({res[key + 'mission_result']}): {res[key + 'mission_sim_s']:.1f} s simulated in "
+                  f"{res[key + 'mission_wall_s']:.1f} s wall = {res[key + 'lockstep_sim_s_per_wall_s']:.2f} "
+                  "simulated s per wall s")
 
 
 def bench_bridge(n: int = 5000) -> dict:
@@ -155,3 +160,57 @@ def print_bridge(res: dict) -> None:
     for r in res["rows"]:
         print(f"  {r['encoding']:<18} {str(r['signed']):>6} {r['frame_bytes']:7d} {r['p50_us']:7.1f} {r['p99_us']:7.1f} "
               f"{r['bytes_per_s_at_75hz']:9.0f} {100 * r['utilisation_57600']:9.1f}% {100 * r['utilisation_xbee_zb']:7.1f}%")
+
+
+def bench_bag(n: int = 50000) -> dict:
+    """The bag writer's throughput per storage (PoseStamped-sized CDR, what the recorder writes per
+    message), and the speed of reading, salvaging and plotting-input extraction of the result."""
+    import tempfile
+
+    from quad_flight_data.bag_format import qos, typestore
+    from quad_flight_data.bag_reader import Bag
+    from quad_flight_data.bag_writer import BagWriter
+    from quad_flight_data.salvage import salvage
+
+    ts = typestore()
+    P = ts.types["geometry_msgs/msg/PoseStamped"]
+    H, T = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    Pose, Pt, Q = (ts.types[f"geometry_msgs/msg/{x}"] for x in ("Pose", "Point", "Quaternion"))
+    data = ts.serialize_cdr(P(H(T(1, 2), "world"), Pose(Pt(1.0, 2.0, 3.0), Q(0.0, 0.0, 0.0, 1.0))),
+                            "geometry_msgs/msg/PoseStamped")
+    res: dict = {"python": platform.python_version(), "machine": platform.machine(), "messages": n,
+                 "message_bytes": len(data)}
+    with tempfile.TemporaryDirectory() as tmp:
+        for storage, comp in (("mcap", "none"), ("mcap", "zstd"), ("sqlite3", "none")):
+            key = f"{storage}_{comp}" if storage == "mcap" else storage
+            path = Path(tmp) / key
+            t0 = time.perf_counter()
+            with BagWriter(path, storage=storage, compression=comp, flush_period_s=0.2) as w:
+                w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False, 1)])
+                for i in range(n):
+                    w.write(0, 1_000_000_000 + i * 13_333_333, data)
+                    if i % 100 == 0:
+                        w.poll()
+            dt = time.perf_counter() - t0
+            size = sum(f.stat().st_size for f in path.iterdir())
+            t0 = time.perf_counter()
+            with Bag(path) as b:
+                count = sum(1 for _ in b.messages())
+            rd = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            salvage(path, Path(tmp) / f"{key}_salvaged")
+            sv = time.perf_counter() - t0
+            assert count == n
+            res[key] = {"write_msgs_per_s": n / dt, "write_us_per_msg": dt / n * 1e6, "bytes": size,
+                        "read_msgs_per_s": n / rd, "salvage_msgs_per_s": n / sv}
+    return res
+
+
+def print_bag(res: dict) -> None:
+    print(f"quadfly bench bag  (Python {res['python']}, {res['machine']}): {res['messages']} PoseStamped "
+          f"({res['message_bytes']} B CDR)")
+    for key in ("mcap_none", "mcap_zstd", "sqlite3"):
+        r = res[key]
+        print(f"  {key:<10} write {r['write_msgs_per_s']:9.0f} msg/s ({r['write_us_per_msg']:.1f} µs), "
+              f"{r['bytes'] / 1e6:6.2f} MB, read {r['read_msgs_per_s']:9.0f} msg/s, "
+              f"salvage {r['salvage_msgs_per_s']:9.0f} msg/s")

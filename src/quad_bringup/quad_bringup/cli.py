@@ -87,6 +87,9 @@ def _bench(args) -> int:
     if args.bench_cmd == "bridge":
         res = bench.bench_bridge(args.commands)
         bench.print_bridge(res)
+    elif args.bench_cmd == "bag":
+        res = bench.bench_bag(args.messages)
+        bench.print_bag(res)
     elif args.bench_cmd == "ros":
         res = bench.bench_ros(args.samples, not args.no_mission)
         bench.print_ros(res)
@@ -173,6 +176,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_bench)
     s = bsub.add_parser("bridge", help="command-in to bytes-on-the-wire latency of the bridge; link budget")
     s.add_argument("--commands", type=int, default=5000)
+    s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("bag", help="bag writer throughput per storage; read and salvage speed")
+    s.add_argument("--messages", type=int, default=50000)
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("ros", help="pose->command latency through the controller node; lockstep mission speed")

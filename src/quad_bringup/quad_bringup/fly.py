@@ -169,7 +169,9 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
         base = f"/vrpn_mocap/{sim_p.rigid_body}"
         why = node.wait_ready(60.0, (f"{base}/pose", f"{base}/twist", "/command_wrench") if record else ())
-        dead = group.dead()
+        dead = {n: c for n, c in group.dead().items() if n != "recorder"}
+        if record and "recorder" in group.dead():
+            why = why or f"the recorder exited (code {group.dead()['recorder']}):\n{group.log_tail('recorder')}"
         if dead:
             why = "node(s) exited: " + ", ".join(f"{n} (code {c}):\n{group.log_tail(n)}" for n, c in dead.items())
         if why:
@@ -185,7 +187,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
                     t_rel = t - (mission.phases[0].start_s if mission.phases else t)
                     _say(f"[fly] t = {t_rel:7.2f} s {'sim' if lockstep else 'ROS time'}, "
                          f"{time.monotonic() - wall0:6.1f} s wall: {phase}")
-                d = group.dead()
+                # A recorder that dies does not stop the flight (the bag is salvaged afterwards).
+                d = {n: c for n, c in group.dead().items() if n != "recorder"}
                 if d:
                     mission.failed = "node(s) exited: " + ", ".join(f"{n} (code {c})" for n, c in d.items())
             node.fly(wall_timeout_s, progress=report)
@@ -240,6 +243,19 @@ def _plots(out: Path, bag_dir: Path | None, rec: dict, s: dict) -> list[str]:
     from quad_flight_data.bag_format import BagError
     if bag_dir is not None:
         s["bag"] = str(bag_dir)
+        code = s["exit_codes"].get("recorder")
+        if code not in (0, None) and not (bag_dir / "metadata.yaml").exists():
+            from quad_flight_data.salvage import salvage
+            try:
+                rep = salvage(bag_dir, out / "bag_salvaged")
+                _say(f"[fly] the recorder exited with code {code}: {rep.text().splitlines()[0]}")
+                s["recorder_failure"] = {"exit_code": code, "salvaged": rep.output, "messages": rep.messages}
+                bag_dir = Path(rep.output)
+                s["bag"] = str(bag_dir)
+            except BagError as e:
+                s["recorder_failure"] = {"exit_code": code, "salvage_error": str(e)}
+                bag_dir = None
+    if bag_dir is not None:
         try:
             from quad_flight_data.cli import plot_bag
             s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True)

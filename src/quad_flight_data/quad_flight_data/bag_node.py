@@ -127,9 +127,15 @@ class PlayerNode(Node):
             self.pubs[topic] = self.create_publisher(cls, out, _qos(reliable, latched, depth))
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if p.publish_clock else None
         self.played = 0
+        self._last_clock_ns = -1
         self.get_logger().info(f"playing {self.bag.path}: {len(self.pubs)} topics at rate {p.rate}")
 
     def _publish_clock(self, t_ns: int) -> None:
+        """Bag time, never backwards (between messages it runs with the wall clock, capped at the
+        time of the message due next)."""
+        if t_ns <= self._last_clock_ns:
+            return
+        self._last_clock_ns = t_ns
         c = Clock()
         c.clock.sec, c.clock.nanosec = divmod(t_ns, 1_000_000_000)
         self.pub_clock.publish(c)
@@ -148,7 +154,7 @@ class PlayerNode(Node):
                     now = time.monotonic()
                     if self.pub_clock is not None and p.clock_period_s and now - last_clock >= p.clock_period_s:
                         # bag time now, between messages
-                        self._publish_clock(self.schedule.t_first_ns + int((now - t0) * p.rate * 1e9))
+                        self._publish_clock(min(m.t_ns, self.schedule.t_first_ns + int((now - t0) * p.rate * 1e9)))
                         last_clock = now
                     if now >= due:
                         break
@@ -161,6 +167,7 @@ class PlayerNode(Node):
                     self.played += 1
             if not p.loop:
                 break
+            self._last_clock_ns = -1        # a new pass: time starts again (as rosbag2 --loop)
         self.get_logger().info(f"played {self.played} messages")
 
 

@@ -1,0 +1,233 @@
+"""Flight data over real DDS: a lockstep mission recorded by quad_recorder (what ``quadfly fly`` does
+by default), read back by an independent reader (mcap + mcap-ros2-support) and compared with what the
+mission client received; the bag replayed through the controller core; plots from it; timed replay
+with quad_player; kill -9 of the recorder in mid-flight, then salvage."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import WrenchStamped
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosgraph_msgs.msg import Clock
+
+from helpers import CONFIG
+from quad_common.stamps import stamp_to_ns
+from quad_flight_data.bag_reader import Bag
+from quad_flight_data.bag_format import BagError
+from ros_helpers import Probe, new_domain_id, ros_env
+
+pytestmark = pytest.mark.timeout(300)
+PY = sys.executable
+
+
+def fly(out: Path, domain: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([PY, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet", *extra],
+                            env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def independent(bag: Path) -> dict[str, list]:
+    """topic -> [(log_time_ns, decoded)] read by mcap-ros2-support alone."""
+    out: dict[str, list] = {}
+    for f in sorted(bag.glob("*.mcap")):
+        with open(f, "rb") as fh:
+            for _, ch, msg, dec in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                out.setdefault(ch.topic, []).append((msg.log_time, dec))
+    return out
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory):
+    out = tmp_path_factory.mktemp("recorded") / "flight"
+    p = fly(out, new_domain_id())
+    stdout, stderr = p.communicate(timeout=280)
+    assert p.returncode == 0, stdout + stderr
+    return out
+
+
+def test_the_recorded_bag_holds_what_was_published(flight):
+    bag = flight / "bag"
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    msgs = independent(bag)
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]}
+    assert {t: len(v) for t, v in msgs.items()} == {t: n for t, n in counts.items() if n}
+    for t in ("/vrpn_mocap/quad/pose", "/vrpn_mocap/quad/twist", "/command_wrench", "/quad_sim/odom",
+              "/quad_sim/motors", "/sosm_controller/requests", "/sosm_controller/sigma", "/flight_state",
+              "/clock", "/diagnostics"):
+        assert counts.get(t, 0) > 0, t
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+           for t in meta["topics_with_message_count"]}
+    assert qos["/vrpn_mocap/quad/pose"]["reliability"] == "best_effort"      # as the sim (vrpn_mocap) offers
+    assert qos["/flight_state"]["durability"] == "transient_local"
+    assert qos["/command_wrench"]["reliability"] == "reliable"
+    # the flight from before arming to after landing, 75 Hz motion capture without a gap
+    states = [m.data for _, m in msgs["/flight_state"]]
+    assert states[0] == "DISARMED" and "FLYING" in states and states[-1] == "DISARMED"
+    stamps = np.array([stamp_to_ns(m.header.stamp) for _, m in msgs["/vrpn_mocap/quad/pose"]])
+    assert np.all(np.diff(stamps) > 0) and np.diff(stamps).max() <= 15_000_000          # 13.3 ms nominal
+    assert np.all(np.diff([t for t, _ in msgs["/clock"]]) >= 0)                          # log time in order
+    # Against a second witness: every command the mission client received after the recording started
+    # is in the bag, with the same values bit for bit.
+    rec = json.loads((flight / "recording.json").read_text())
+    bag_cmd = {stamp_to_ns(m.header.stamp): (m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y,
+                                              m.wrench.torque.z) for _, m in msgs["/command_wrench"]}
+    first = min(bag_cmd)
+    seen = [(round(c[0] * 1e9), tuple(c[1:])) for c in rec["cmd"] if round(c[0] * 1e9) >= first]
+    assert len(seen) > 3000
+    assert all(bag_cmd.get(ns) == v for ns, v in seen)
+    # the flight's own summary came from this bag
+    s = json.loads((flight / "summary.json").read_text())
+    assert s["bag"] == str(bag) and s["bag_summary"]["commands"]["count"] == len(bag_cmd)
+
+
+def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path):
+    cli = [PY, "-m", "quad_bringup.cli", "bag", "rerun", str(flight / "bag"), "--quiet"]
+    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_flight_75hz.yaml"), "--expect-identical",
+                              "--out", str(tmp_path / "same")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    same = json.loads((tmp_path / "same" / "rerun.json").read_text())
+    assert same["identical"] and same["commands_replayed"] == same["commands_recorded"] > 3000
+    assert same["requests"] >= 8 and same["requests_unplaced"] == 0
+    assert all(f["max_abs"] == 0.0 for f in same["fields"].values())
+    # other gains: what would have been commanded differs, from the take-off on (the mission phases
+    # are the recorded ones: the replay is open loop)
+    gains = tmp_path / "gains.yaml"
+    gains.write_text("sosm_controller:\n  ros__parameters:\n    gains:\n      alpha: 12.0\n")
+    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_flight_75hz.yaml"), str(gains),
+                              "--out", str(tmp_path / "other")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    other = json.loads((tmp_path / "other" / "rerun.json").read_text())
+    assert not other["identical"]
+    tx = other["fields"]["command_wrench torque_x_nm"]
+    assert 1e-4 < tx["max_abs"] < 0.05 and tx["first_divergence_s"] > 0
+    assert other["fields"]["command_wrench thrust_n"]["max_abs"] == 0.0     # α acts on attitude only
+    assert "| command_wrench torque_x_nm |" in (tmp_path / "other" / "rerun.md").read_text()
+
+
+def test_plots_come_from_the_bag(flight, tmp_path):
+    out = tmp_path / "plots"
+    r = subprocess.run([Path(PY).parent / "quadplot", str(flight / "bag"), "--out", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for f in ("path_3d.png", "position.png", "attitude.png", "commands.png", "sliding.png", "motors.png",
+              "mocap.png"):
+        assert (out / f).stat().st_size > 10000, f
+    m = json.loads((out / "summary.json").read_text())
+    msgs = independent(flight / "bag")
+    cmd = np.array([m_.wrench.force.z for _, m_ in msgs["/command_wrench"]])
+    assert m["commands"]["count"] == len(cmd) and m["commands"]["thrust_max_n"] == cmd.max()
+    assert m["mocap"]["samples"] == len(msgs["/vrpn_mocap/quad/pose"]) and m["mocap"]["dropouts"] == 0
+    assert m["mocap"]["rate_hz"] == pytest.approx(75.0, abs=0.5)
+    assert m["tracking"]["rms_m"] < 0.5 and "FLYING" in m["states"]
+    assert "tracking while FLYING" in (out / "summary.md").read_text()
+
+
+def test_timed_replay_keeps_order_and_spacing(flight):
+    domain = new_domain_id()
+    bag = flight / "bag"
+    msgs = independent(bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    t_start = meta["starting_time"]["nanoseconds_since_epoch"]        # the offset counts from here
+    offset_s, rate = 10.0, 2.0
+    want = [(t, stamp_to_ns(m.header.stamp)) for t, m in msgs["/command_wrench"]
+            if t >= t_start + offset_s * 1e9][:300]                 # 300 commands: ~4 s of bag, ~2 s played
+    probe = Probe(domain)
+    got_clock = probe.sub(Clock, "/clock", 1000)
+    got_cmd: list = []
+    arrivals: list[float] = []
+
+    def on_cmd(m):
+        arrivals.append(time.monotonic())
+        got_cmd.append(m)
+    probe.node.create_subscription(WrenchStamped, "/replayed/command_wrench", on_cmd, 1000)
+    player = subprocess.Popen([Path(PY).parent / "quad_player", "--ros-args", "--params-file",
+                               str(CONFIG / "player.yaml"), "-p", f"bag_path:={bag}", "-p", f"rate:={rate}",
+                               "-p", f"start_offset_s:={offset_s}", "-p", "topics:=/command_wrench",
+                               "-p", "remap:=/command_wrench:=/replayed/command_wrench",
+                               "-p", "publish_clock:=true", "-p", "start_delay_s:=2.0"],
+                              env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        probe.spin_until(lambda: len(got_cmd) >= len(want), 60, "replayed commands")
+    finally:
+        player.send_signal(signal.SIGINT)
+        player.communicate(timeout=20)
+        probe.close()
+    got = [stamp_to_ns(m.header.stamp) for m in got_cmd[:len(want)]]
+    assert got == [s for _, s in want]                       # every message, in the recorded order
+    # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time;
+    # after a constant delivery delay (~10 ms measured), message k arrives within a few ms of its
+    # due time (2 cores, DDS on localhost): 30 ms worst case, 5 ms median
+    rec_t = np.array([(t - want[0][0]) * 1e-9 / rate for t, _ in want])
+    arr = np.array(arrivals[:len(want)]) - arrivals[0]
+    err = arr - rec_t
+    err -= np.median(err)
+    assert np.abs(err).max() < 0.03, np.abs(err).max()
+    assert np.median(np.abs(err)) < 0.005
+    assert arr[-1] == pytest.approx(rec_t[-1], abs=0.03)        # ~2 s played in ~2 s
+    # /clock carries bag time, monotonic, in the played window
+    clock = [stamp_to_ns(c.clock) for c in got_clock]
+    assert clock and np.all(np.diff(clock) >= 0) and clock[0] >= t_start + offset_s * 1e9 - 1e6
+
+
+def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
+    domain = new_domain_id()
+    out = tmp_path / "flight"
+    p = fly(out, domain)
+    probe = Probe(domain, "kill_witness")
+    clock = probe.sub(Clock, "/clock", 10)
+    got_cmd: list = []
+    arrival: dict[int, float] = {}
+
+    def on_cmd(m):
+        got_cmd.append(m)
+        arrival[stamp_to_ns(m.header.stamp)] = time.monotonic()
+    probe.node.create_subscription(WrenchStamped, "/command_wrench", on_cmd, 1000)
+    try:
+        # 15 s of simulated flight, then kill -9 the recorder
+        probe.spin_until(lambda: clock and stamp_to_ns(clock[-1].clock) > 15e9, 120, "15 s of flight")
+        pid = next(int(d) for d in os.listdir("/proc") if d.isdigit() and _is_recorder(d, out))
+        os.kill(pid, signal.SIGKILL)
+        kill_wall = time.monotonic()
+        probe.spin(0.5)
+    finally:
+        probe.close()
+    stdout, stderr = p.communicate(timeout=280)
+    assert p.returncode == 0, stdout + stderr             # the flight itself goes on
+    s = json.loads((out / "summary.json").read_text())
+    assert s["recorder_failure"]["exit_code"] == -9 and s["bag"].endswith("bag_salvaged")
+    with pytest.raises(BagError, match="salvage"):
+        Bag(out / "bag")
+    with Bag(out / "bag_salvaged") as b:
+        saved = [stamp_to_ns(b.decode(t, raw).header.stamp) for t, _, raw in b.messages(["/command_wrench"])]
+    published = [stamp_to_ns(m.header.stamp) for m in got_cmd]
+    assert saved == sorted(saved)
+    # what survived, against what this witness saw published (from when it joined): exactly the
+    # commands up to the last flush before the kill, none missing, none invented
+    joined = published[0]
+    assert set(ns for ns in saved if ns >= joined) <= set(published)
+    assert set(ns for ns in published if ns <= saved[-1]) <= set(saved)
+    # the loss window in wall time: from the last command that survived to the kill, as this witness
+    # received them (the recorder gets them within ms of it)
+    lost_s = kill_wall - arrival[saved[-1]]
+    lost_commands = sum(1 for ns, t in arrival.items() if ns > saved[-1] and t < kill_wall)
+    # config/recorder.yaml: flush_period_s 0.2, polled every 0.1 s: at most 0.3 s, plus the recorder's
+    # queue when it runs behind (tens of ms)
+    assert 0 <= lost_s < 0.45, lost_s
+    print(f"kill -9: lost the last {lost_s:.3f} s of wall time, {lost_commands} commands")
+
+
+def _is_recorder(pid: str, out: Path) -> bool:
+    try:
+        cmd = open(f"/proc/{pid}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+    except OSError:
+        return False
+    return "quad_recorder" in cmd and str(out / "bag") in cmd
