@@ -8,6 +8,7 @@ sosm_controller:
     watchdog_period_s: 0.01
     diagnostics_period_s: 1.0
     publish_internal_signals: true
+    mode: paper                         # paper: eqs. 38/44 as written | tracking: config/controller_tracking_75hz.yaml
     input:
       world_frame_id: world
       velocity_source: twist            # twist | pose_difference (mocap servers without velocities)
@@ -30,6 +31,17 @@ sosm_controller:
       l2: 4.0
       mass_kg: 0.422
       gravity_mps2: 9.81
+    # used in mode: tracking only (see config/controller_tracking_75hz.yaml)
+    tracking:
+      kp_diag: [6.0, 6.0, 8.0]          # [1/s^2]
+      kv_diag: [4.0, 4.0, 5.0]          # [1/s]
+      ki_diag: [1.0, 1.0, 2.0]          # [1/s^3]: absorbs a mass or thrust-calibration error
+      integral_max_mps2: 4.0            # a 40 % thrust shortfall (mass, calibration)
+      integral_zone_m: [0.1, 0.1, 0.5]  # x/y: a 1 m step does not wind it up; z: a 30 % mass error does wind it
+      tilt_max_rad: 1.2
+      thrust_min_n: 0.5
+      thrust_max_n: 10.5                # of 4 x 3.105 N: ~15 % kept for torque
+      short_way_hysteresis: 0.05
     supervisor:
       arm_mocap_max_age_s: 0.1
       ground_height_m: 0.0

@@ -2,13 +2,16 @@
 (position and its derivatives up to jerk, yaw and yaw rate) and a commanded acceleration, the
 desired attitude q_d and body rate Ω_d that the attitude loop is to track, and the thrust direction.
 
-Construction (Mellinger & Kumar 2011, Lee et al. 2010; z up):
-
     a_c  = commanded acceleration, gravity included  (= desired specific force, m/s²)
     z_d  = a_c / |a_c|                                    thrust direction
-    x_c  = (cos ψ, sin ψ, 0),  y_d = z_d × x_c / |z_d × x_c|,  x_d = y_d × z_d
-    h_Ω  = (j − (z_d·j) z_d) / |a_c|                      j = jerk of the reference
-    Ω_d  = (−h_Ω·y_d,  h_Ω·x_d,  ψ̇ e_z·z_d)               body FLU
+    q_d  = the rotation taking e_z to z_d with heading ψ (``attitude_from_acceleration``)
+    Ω_d  = R_dᵀ Ṙ_d  with ȧ_c = j (the reference jerk) and ψ̇: the derivative of the construction
+           along (j, ψ̇), taken by a central difference of the map itself (``body_rate_feedforward``)
+
+The closed form of the roll/pitch part is Ω_d,xy = (−h·y_d, h·x_d), h = (j − (z_d·j) z_d)/|a_c|
+(Mellinger & Kumar 2011), which the tests check; the yaw rate of this construction is not Mellinger's
+ψ̇ e_z·z_d (that belongs to another one and is off by up to 2 rad/s on a 1 Hz circle of 0.5 m, which the
+finite-difference test found), hence the derivative of the map.
 
 Ω_d is a feed-forward from the reference's jerk only (no derivative of the feedback terms: a
 measured-noise derivative would enter the rate loop). Tested against finite differences of q_d(t).
@@ -50,9 +53,14 @@ def _unit(a: Vec3) -> tuple[Vec3, float]:
 
 
 def attitude_from_acceleration(acc_cmd_enu: Vec3, yaw_rad: float) -> tuple[Quat, tuple[Vec3, Vec3, Vec3]]:
-    """q_d (ENU <- FLU) whose body z is along ``acc_cmd_enu`` (must not be zero) with heading ψ, and
-    its axes (x_d, y_d, z_d) in ENU. Near z_d ∥ x_c (90° pitch) the heading falls back to body y
-    along (−sin ψ, cos ψ, 0)."""
+    """q_d (ENU <- FLU) whose body z is along ``acc_cmd_enu`` (not zero), and its axes (x, y, z) in ENU.
+
+    Lee et al. 2010, Mellinger & Kumar 2011: y_d = z_d × x_c / |z_d × x_c|, x_c = (cos ψ, sin ψ, 0);
+    the body x axis keeps the heading ψ in the horizontal plane. Undefined at z_d ∥ x_c (90° pitch
+    toward the heading): there body y is taken along (−sin ψ, cos ψ, 0). (The split "shortest tilt,
+    then yaw" was tried as well: on the 1 Hz circle it asks for −3.5 rad/s of body yaw where this
+    one asks for −0.23, and the yaw axis is the weakest; it flew worse.)
+    """
     z, _ = _unit(acc_cmd_enu)
     xc = (math.cos(yaw_rad), math.sin(yaw_rad), 0.0)
     y = _cross(z, xc)
@@ -69,17 +77,27 @@ def attitude_from_acceleration(acc_cmd_enu: Vec3, yaw_rad: float) -> tuple[Quat,
     return qt.from_rotmat(r), (x, y, z)
 
 
-def body_rate_feedforward(axes: tuple[Vec3, Vec3, Vec3], acc_norm: float, jerk_enu: Vec3,
-                          yaw_rate_rps: float) -> Vec3:
-    """Ω_d (body FLU) of the attitude of ``attitude_from_acceleration`` as the reference moves."""
-    x, y, z = axes
-    jz = _dot(jerk_enu, z)
-    h = tuple((jerk_enu[i] - jz * z[i]) / acc_norm for i in range(3))
-    return (-_dot(h, y), _dot(h, x), yaw_rate_rps * z[2])
+def body_rate_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, yaw_rad: float, yaw_rate_rps: float,
+                          eps_s: float = 2e-5) -> Vec3:
+    """Ω_d (body FLU) of ``attitude_from_acceleration`` while the commanded force changes at the
+    reference's jerk and the heading at ψ̇: the derivative of the map along (j, ψ̇), by a central
+    difference over ±``eps_s`` (truncation O(ε²): ~1e-7 rad/s on a 1 Hz circle; rounding ~1e-11)."""
+    qa, _ = attitude_from_acceleration(tuple(a - eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)),
+                                       yaw_rad - eps_s * yaw_rate_rps)
+    qb, _ = attitude_from_acceleration(tuple(a + eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)),
+                                       yaw_rad + eps_s * yaw_rate_rps)
+    dq = qt.mul(qt.conj(qa), qb)
+    if dq[0] < 0.0:
+        dq = (-dq[0], -dq[1], -dq[2], -dq[3])
+    n = math.sqrt(dq[1] * dq[1] + dq[2] * dq[2] + dq[3] * dq[3])
+    if n < 1e-15:
+        return ZERO
+    k = 2.0 * math.atan2(n, dq[0]) / n / (2.0 * eps_s)
+    return (dq[1] * k, dq[2] * k, dq[3] * k)
 
 
 def desired(point: FlatPoint, acc_cmd_enu: Vec3) -> tuple[Quat, Vec3, Vec3, float]:
     """(q_d ENU<-FLU, Ω_d FLU, z_d ENU, |a_c|) for a commanded specific force ``acc_cmd_enu``."""
     q, axes = attitude_from_acceleration(acc_cmd_enu, point.yaw_rad)
     n = math.sqrt(_dot(acc_cmd_enu, acc_cmd_enu))
-    return q, body_rate_feedforward(axes, n, point.jerk_enu, point.yaw_rate_rps), axes[2], n
+    return q, body_rate_feedforward(acc_cmd_enu, point.jerk_enu, point.yaw_rad, point.yaw_rate_rps), axes[2], n

@@ -19,8 +19,11 @@ from .gains import SosmGains
 from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, TwistIn
 from .quaternion import Vec3
 from .setpoints import Hold, Ramp, Sampled, Setpoint, TrajectoryParams, make_builtin
+from .control_api import AttitudeTarget, State, Target
+from .flatness import FlatPoint
 from .sosm import Measurement, Output, Reference, SosmController
 from .supervisor import AIRBORNE, Failsafe, FlightState, Supervisor, SupervisorParams
+from .tracking import TrackingParams, TrackingSosm
 
 ZERO: Vec3 = (0.0, 0.0, 0.0)
 
@@ -31,7 +34,11 @@ class ControllerParams(Validated):
 
     rigid_body: str = param("motion-capture rigid body: topics /vrpn_mocap/<rigid_body>/pose and /twist")
     input: MocapInputParams
+    mode: str = param("'paper': eqs. 7-20, 38, 44 as written (regulation); 'tracking': the SOSM attitude loop "
+                      "driven by q_d, Ω_d from the reference (tracking.py, docs/tracking-mode.md)",
+                      choices=("paper", "tracking"))
     gains: SosmGains
+    tracking: TrackingParams
     supervisor: SupervisorParams
     trajectory: TrajectoryParams
     watchdog_period_s: float = param("period of the motion-capture watchdog timer", "s", lo=0.001, hi=0.5)
@@ -59,7 +66,9 @@ class FlightCore:
         self.params = params
         self.input = MocapInput(params.input)
         self.supervisor = Supervisor(params.supervisor)
-        self.sosm = SosmController(params.gains)
+        self.tracker = TrackingSosm(params.gains, params.tracking) if params.mode == "tracking" else None
+        # one SOSM state either way: tracking mode drives the same attitude law
+        self.sosm = self.tracker.sosm if self.tracker is not None else SosmController(params.gains)
         self._source = Hold(ZERO)
         self._source_name = "hold"
         self._source_t0 = 0.0
@@ -77,6 +86,8 @@ class FlightCore:
         self.input.params = params.input
         self.supervisor.params = params.supervisor
         self.sosm.set_gains(params.gains)
+        if self.tracker is not None:
+            self.tracker.gains, self.tracker.params = params.gains, params.tracking
 
     # --- time and state ---------------------------------------------------------------------
     @property
@@ -115,7 +126,7 @@ class FlightCore:
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
             self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
-            self.sosm.reset()   # activation: t0 of eq. 15, σ = 0
+            self._reset_law()   # activation: t0 of eq. 15, σ = 0
         return ok, why
 
     def land(self, now_s: float) -> tuple[bool, str]:
@@ -218,13 +229,13 @@ class FlightCore:
             # reference (a take-off keeps climbing to its height, a waypoint stays the target), with
             # the SOSM restarted (t0, σ = 0). Holding "where it is found" instead turned a 0.15 s
             # mocap stall during take-off into a vehicle that declared FLYING at 0.25 m (HIL test).
-            self.sosm.reset()
+            self._reset_law()
         if sup.state not in AIRBORNE:
             return self._zero(st.stamp_s, "idle" if sup.state is FlightState.ARMED else "off")
 
         dt = st.dt_s
         if dt > self.params.input.max_sample_gap_s:
-            self.sosm.reset()
+            self._reset_law()
             dt = 0.0
         sp = self._source.at(st.stamp_s - self._source_t0)
         if sup.state is FlightState.TAKING_OFF and sp.done:
@@ -240,17 +251,33 @@ class FlightCore:
                 return self._zero(st.stamp_s, "off")
         self.last_setpoint = sp
 
-        meas = Measurement(frames.vec_i_from_enu(st.pos_enu), frames.vec_i_from_enu(st.vel_enu),
-                           frames.q_ia_from_q_enu_flu(st.q_enu_flu), frames.vec_a_from_flu(st.omega_flu))
-        ref = Reference(frames.vec_i_from_enu(sp.pos_enu), sp.q_id, sp.omega_d_a, sp.position_control,
-                        self._source_id * 1000 + sp.segment)
-        out = self.sosm.step(meas, ref, dt)
-        thrust, torque = out.thrust_n, frames.vec_flu_from_a(out.torque_a)
+        segment = self._source_id * 1000 + sp.segment
+        if self.tracker is not None:
+            g = self.params.gains
+            att = None if sp.position_control else AttitudeTarget(
+                frames.q_enu_flu_from_q_ia(sp.q_id), frames.vec_flu_from_a(sp.omega_d_a), g.mass_kg * g.gravity_mps2)
+            w = self.tracker.step(State(st.pos_enu, st.vel_enu, st.q_enu_flu, st.omega_flu),
+                                  Target(FlatPoint(sp.pos_enu, sp.vel_enu, sp.acc_enu, sp.jerk_enu), att, segment), dt)
+            out, thrust, torque = self.tracker.last, w.thrust_n, w.torque_flu
+        else:
+            meas = Measurement(frames.vec_i_from_enu(st.pos_enu), frames.vec_i_from_enu(st.vel_enu),
+                               frames.q_ia_from_q_enu_flu(st.q_enu_flu), frames.vec_a_from_flu(st.omega_flu))
+            ref = Reference(frames.vec_i_from_enu(sp.pos_enu), sp.q_id, sp.omega_d_a, sp.position_control, segment)
+            out = self.sosm.step(meas, ref, dt)
+            thrust, torque = out.thrust_n, frames.vec_flu_from_a(out.torque_a)
         if not (math.isfinite(thrust) and all(math.isfinite(v) for v in torque)):
             self.non_finite_outputs += 1
             sup.emergency_stop(st.stamp_s, "non-finite command computed")
             return self._zero(st.stamp_s, "off")
         return self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
+
+    def _reset_law(self) -> None:
+        """Activation (t0 of eq. 15, σ = 0); in tracking mode also the position integral and the
+        short-way sign (docs/tracking-mode.md: when σ is reset)."""
+        if self.tracker is not None:
+            self.tracker.reset()
+        else:
+            self.sosm.reset()
 
     def _emit(self, stamp_s: float, thrust: float, torque: Vec3, source: str, out: Output | None = None,
               ref_pos: Vec3 | None = None) -> Command:

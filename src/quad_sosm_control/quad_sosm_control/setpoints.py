@@ -25,6 +25,7 @@ class Setpoint:
     pos_enu: Vec3                  # [m]
     vel_enu: Vec3 = ZERO           # [m/s] (eq. 38 does not use it; logged, and for tracking modes)
     acc_enu: Vec3 = ZERO           # [m/s²]
+    jerk_enu: Vec3 = ZERO          # [m/s³] (tracking mode: Ω_d feed-forward)
     q_id: Quat = qt.IDENTITY       # desired attitude in the paper's frames (A_d -> I)
     omega_d_a: Vec3 = ZERO         # desired body rate, paper frame A [rad/s]
     position_control: bool = True  # False: τ_p = 0, T = m g (the paper's loop)

@@ -1,0 +1,136 @@
+"""Tracking mode: the paper's quaternion SOSM attitude loop (eqs. 7–20, unchanged, model-free)
+driven by a desired attitude and body rate from the reference trajectory (differential flatness),
+instead of the paper's position torque (eq. 38) and altitude thrust (eq. 44).
+
+What replaces what (docs/tracking-mode.md has the reasons and the measurements):
+
+* eq. 38 (τ_p from velocity and position, q_d = 1)  ->  a commanded specific force
+      a_c = a_ref + K_p e_p + K_v e_v + K_i ∫e_p + g e_z        (ENU; e = reference − measured)
+  with |∫e_p| bounded and the tilt of a_c limited; q_d from a_c and the reference yaw, Ω_d from the
+  reference jerk (``flatness``). τ_p = 0: position acts through the attitude only.
+* eq. 44 (T = m(l1 ż + l2 (z − z_d) + g))  ->  T = m a_c·z_b (tilt compensation: the measured body z),
+  limited to [thrust_min, thrust_max]; the horizontal part of a_c scaled by κ = (g + K_i∫e_z)/g, the
+  thrust shortfall the z integral has found (a mass or thrust-calibration error; model-free).
+* eq. 16 with "q0e > 0 without loss of generality"  ->  the short way: q_d is replaced by −q_d (the
+  same attitude) whenever q0e < −h, and back when q0e > h: no unwinding, and noise around q0e = 0
+  cannot make the error chatter between the two ways.
+* eq. 12's σ: bounded by sigma_max (as in paper mode), and reset with S_d (eq. 15's t0) at
+  activation, after a motion-capture gap, and when the short-way sign flips (the error it integrated
+  belongs to the other way round).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from quad_common.config import Validated, param
+
+from . import flatness, frames
+from . import quaternion as qt
+from .control_api import State, Target, Wrench
+from .gains import SosmGains
+from .quaternion import Quat, Vec3
+from .sosm import Measurement, Reference, SosmController
+
+
+@dataclass(frozen=True)
+class TrackingParams(Validated):
+    """The tracking mode's position loop (the attitude loop keeps the SOSM gains)."""
+
+    kp_diag: Vec3 = param("K_p: commanded acceleration per position error (x, y, z)", "1/s²", lo=0.0, lo_open=True)
+    kv_diag: Vec3 = param("K_v: commanded acceleration per velocity error", "1/s", lo=0.0, lo_open=True)
+    ki_diag: Vec3 = param("K_i: commanded acceleration per integrated position error (0: none)", "1/s³", lo=0.0)
+    integral_max_mps2: float = param("bound on each axis of K_i ∫e_p (anti-windup)", "m/s²", lo=0.0)
+    integral_zone_m: Vec3 = param("∫e_p integrates only while |e_p| of that axis is below this (a step or a "
+                                  "transient does not wind it up)", "m", lo=0.0, lo_open=True)
+    tilt_max_rad: float = param("largest tilt of the commanded thrust direction", "rad", lo=0.05, hi=1.4)
+    thrust_min_n: float = param("collective thrust floor while tracking", "N", lo=0.0)
+    thrust_max_n: float = param("collective thrust the position loop may ask for; below the motors' sum, so "
+                                "that attitude keeps torque headroom", "N", lo=0.0, lo_open=True)
+    short_way_hysteresis: float = param("h: the short-way sign flips when q0e crosses -h", "", lo=0.0, hi=0.5)
+
+    def _validate(self) -> None:
+        if self.thrust_min_n >= self.thrust_max_n:
+            self._fail("thrust_min_n", f"must be below thrust_max_n = {self.thrust_max_n}")
+
+
+def _clamp(x: float, m: float) -> float:
+    return min(m, max(-m, x))
+
+
+class TrackingSosm:
+    """Tracking mode (``control_api.Controller``)."""
+
+    name = "sosm_tracking"
+
+    def __init__(self, gains: SosmGains, params: TrackingParams):
+        self.gains, self.params = gains, params
+        self.sosm = SosmController(gains)
+        self.reset()
+
+    def reset(self) -> None:
+        self.sosm.reset()
+        self._int = [0.0, 0.0, 0.0]
+        self._sign = 1.0
+        self.flips = 0
+        self.last = None
+
+    def short_way(self, q_ia: Quat, q_id: Quat) -> Quat:
+        """q_d or −q_d, whichever keeps q0e = <q_d, q> on the current side of the hysteresis band."""
+        dot = sum(a * b for a, b in zip(q_id, q_ia)) * self._sign
+        if dot < -self.params.short_way_hysteresis:
+            self._sign = -self._sign
+            self.flips += 1
+            self.sosm.reset()           # σ and S_d belong to the other way round
+        return q_id if self._sign > 0 else (-q_id[0], -q_id[1], -q_id[2], -q_id[3])
+
+    def commanded_acceleration(self, s: State, ref: flatness.FlatPoint, dt_s: float) -> Vec3:
+        p, g = self.params, self.gains
+        a = []
+        for i in range(3):
+            e = ref.pos_enu[i] - s.pos_enu[i]
+            ev = ref.vel_enu[i] - s.vel_enu[i]
+            if p.ki_diag[i] > 0.0 and abs(e) < p.integral_zone_m[i]:
+                self._int[i] = _clamp(self._int[i] + p.ki_diag[i] * e * dt_s, p.integral_max_mps2)
+            a.append(ref.acc_enu[i] + p.kp_diag[i] * e + p.kv_diag[i] * ev + self._int[i])
+        a[2] += g.gravity_mps2
+        # The z integral holds what the thrust lacks against gravity: a mass or thrust-calibration
+        # error, which scales every acceleration the thrust makes. Scale the horizontal part alike
+        # (κ = (g + I_z)/g), else a 30 % heavier vehicle flies a 0.3 Hz circle ~14 cm off.
+        kappa = max(0.5, min(2.0, (g.gravity_mps2 + self._int[2]) / g.gravity_mps2))
+        a[0] *= kappa
+        a[1] *= kappa
+        # never ask for downward specific force, and limit the tilt: keep the vertical part, shrink
+        # the horizontal one
+        a[2] = max(a[2], 0.1 * g.gravity_mps2)
+        h = math.hypot(a[0], a[1])
+        hmax = a[2] * math.tan(p.tilt_max_rad)
+        # and the thrust: altitude first, what is left for the horizontal (a saturated vehicle that
+        # keeps its tilt loses height and then everything)
+        amax = p.thrust_max_n / g.mass_kg
+        a[2] = min(a[2], amax)
+        hmax = min(hmax, math.sqrt(max(0.0, amax * amax - a[2] * a[2])))
+        if h > hmax:
+            a[0] *= hmax / h
+            a[1] *= hmax / h
+        return (a[0], a[1], a[2])
+
+    def step(self, s: State, target: Target, dt_s: float) -> Wrench:
+        g, p = self.gains, self.params
+        q_ia = frames.q_ia_from_q_enu_flu(s.q_enu_flu)
+        meas = Measurement(frames.vec_i_from_enu(s.pos_enu), frames.vec_i_from_enu(s.vel_enu), q_ia,
+                           frames.vec_a_from_flu(s.omega_flu))
+        if target.attitude is not None:          # attitude-only flight (the paper's loop): as given
+            q_d_enu, w_d_flu, thrust = target.attitude.q_enu_flu, target.attitude.omega_flu, target.attitude.thrust_n
+        else:
+            a_c = self.commanded_acceleration(s, target.point, dt_s)
+            q_d_enu, w_d_flu, _, _ = flatness.desired(target.point, a_c)
+            zb = qt.rotate(s.q_enu_flu, (0.0, 0.0, 1.0))
+            thrust = g.mass_kg * sum(a * b for a, b in zip(a_c, zb))
+            thrust = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
+        q_id = self.short_way(q_ia, frames.q_ia_from_q_enu_flu(q_d_enu))
+        ref = Reference(meas.pos_i, q_id, frames.vec_a_from_flu(w_d_flu), False, target.segment)
+        out = self.sosm.step(meas, ref, dt_s)
+        self.last = out
+        return Wrench(thrust, frames.vec_flu_from_a(out.tau_a), q_d_enu,
+                      {"q0e": out.q0e, "s_q": out.s_q, "sigma": out.sigma, "flips": self.flips})
