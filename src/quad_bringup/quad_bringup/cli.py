@@ -69,13 +69,21 @@ def _keygen(args) -> int:
 def _gains(args) -> int:
     from . import config, margins
     d = config.config_dir()
-    gains = config.load_gains(args.gains)
+    tracking = None
+    if args.controller:
+        ctrl = config.load_controller([args.controller])
+        gains = ctrl.gains
+        tracking = ctrl.tracking if ctrl.mode == "tracking" else None
+    elif args.gains:
+        gains = config.load_gains(args.gains)
+    else:
+        raise ConfigError("gains check: give --gains FILE (paper mode) or --controller FILE (its mode)")
     plant = config.load_plant(args.vehicle or d / "paper_vehicle.yaml")
     motors = config.load_sim_node([args.vehicle or d / "paper_vehicle.yaml", args.sim or d / "sim_flight.yaml"]).motors
     import dataclasses
     motors = dataclasses.replace(motors, time_constant_s=args.motor_lag)
     spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors)
-    res = margins.margins(spec, gains)
+    res = margins.margins(spec, gains, tracking)
     print(json.dumps(res, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
@@ -87,6 +95,12 @@ def _bench(args) -> int:
     if args.bench_cmd == "bridge":
         res = bench.bench_bridge(args.commands)
         bench.print_bridge(res)
+    elif args.bench_cmd == "control":
+        from .control_bench import bench_control
+        res = bench_control(Path(args.out), args.bench_file, args.tracking, args.paper, args.only, not args.quiet)
+        print(Path(args.out, "results.md").read_text())
+        print(f"results.json, results.md and plots in {args.out}/", file=sys.stderr)
+        return 0
     elif args.bench_cmd == "bag":
         res = bench.bench_bag(args.messages)
         bench.print_bag(res)
@@ -142,7 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)
     s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency and motor lag")
-    s.add_argument("--gains", required=True, help="params file with the sosm_controller gains")
+    s.add_argument("--gains", help="params file with the sosm_controller gains (paper mode)")
+    s.add_argument("--controller", help="a whole sosm_controller params file: checked in its mode (paper or tracking)")
     s.add_argument("--rate", type=float, required=True, help="controller rate [Hz]")
     s.add_argument("--latency", type=float, default=0.0, help="motion-capture latency [s]")
     s.add_argument("--motor-lag", type=float, default=0.0, help="motor time constant [s]")
@@ -177,6 +192,14 @@ def build_parser() -> argparse.ArgumentParser:
     s = bsub.add_parser("bridge", help="command-in to bytes-on-the-wire latency of the bridge; link budget")
     s.add_argument("--commands", type=int, default=5000)
     s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID")
+    s.add_argument("--out", required=True, help="output directory: results.json, results.md, plots")
+    s.add_argument("--bench-file", help="scenarios and baseline gains (default config/control_bench.yaml)")
+    s.add_argument("--tracking", help="tracking-mode controller file (default config/controller_tracking_75hz.yaml)")
+    s.add_argument("--paper", help="paper-mode controller file (default config/controller_flight_75hz.yaml)")
+    s.add_argument("--only", nargs="+", help="scenarios whose name contains one of these")
+    s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("bag", help="bag writer throughput per storage; read and salvage speed")
     s.add_argument("--messages", type=int, default=50000)

@@ -28,7 +28,10 @@ from quad_sim_node.rigid_body import PlantState, RigidBodyPlant
 from quad_sim_node.vehicle import VehicleParams
 from quad_sosm_control import frames
 from quad_sosm_control.gains import SosmGains
+from quad_sosm_control.control_api import State, Target
+from quad_sosm_control.flatness import FlatPoint
 from quad_sosm_control.sosm import Measurement, Reference, SosmController
+from quad_sosm_control.tracking import TrackingParams, TrackingSosm
 
 HOVER_POS = (0.0, 0.0, 1.0)
 
@@ -44,9 +47,11 @@ class LoopSpec:
 class SampledLoop:
     """x = [plant (13), motor thrusts (4), queued motor commands (4 per pending sample)]."""
 
-    def __init__(self, spec: LoopSpec, gains: SosmGains):
+    def __init__(self, spec: LoopSpec, gains: SosmGains, tracking: TrackingParams | None = None):
         self.spec = spec
         self.gains = dataclasses.replace(gains, gamma_diag=(1e-12, 1e-12, 1e-12))
+        # tracking mode: its position integral is a state this map does not carry; off, like γ
+        self.tracking = None if tracking is None else dataclasses.replace(tracking, ki_diag=(0.0, 0.0, 0.0))
         self.T = 1.0 / spec.rate_hz
         self.n_sub = max(1, math.ceil(self.T / 0.001 - 1e-9))
         self.dt = self.T / self.n_sub
@@ -63,6 +68,8 @@ class SampledLoop:
                          *(self.u_hover * (self.n_pending + 1))], dtype=float)
 
     def _control(self, x: np.ndarray) -> list[float]:
+        if self.tracking is not None:
+            return self._control_tracking(x)
         c = SosmController(self.gains)
         ref = Reference(frames.vec_i_from_enu(HOVER_POS), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), True, 0)
         level = Measurement(frames.vec_i_from_enu(HOVER_POS), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -72,6 +79,13 @@ class SampledLoop:
                         frames.q_ia_from_q_enu_flu(s.q_wb), frames.vec_a_from_flu(s.omega_b))
         out = c.step(m, ref, self.T)
         return self.ms.wrench_to_motor_commands(out.thrust_n, frames.vec_flu_from_a(out.torque_a))
+
+    def _control_tracking(self, x: np.ndarray) -> list[float]:
+        c = TrackingSosm(self.gains, self.tracking)
+        target = Target(FlatPoint(HOVER_POS))
+        c.step(State(HOVER_POS, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), target, 0.0)   # t0
+        w = c.step(State(tuple(x[0:3]), tuple(x[3:6]), tuple(x[6:10]), tuple(x[10:13])), target, self.T)
+        return self.ms.wrench_to_motor_commands(w.thrust_n, w.torque_flu)
 
     def step(self, x: np.ndarray) -> np.ndarray:
         """One sample period from a capture instant to the next."""
@@ -106,8 +120,8 @@ class SampledLoop:
         return np.linalg.eigvals(self.jacobian())
 
 
-def analyse(spec: LoopSpec, gains: SosmGains) -> dict:
-    loop = SampledLoop(spec, gains)
+def analyse(spec: LoopSpec, gains: SosmGains, tracking: TrackingParams | None = None) -> dict:
+    loop = SampledLoop(spec, gains, tracking)
     lam = loop.poles()
     rho = float(np.max(np.abs(lam)))
     zetas = []
@@ -124,8 +138,8 @@ def analyse(spec: LoopSpec, gains: SosmGains) -> dict:
             "least_damped_natural_freq_hz": float(worst[1] / (2 * math.pi))}
 
 
-def _stable(spec, gains) -> bool:
-    return analyse(spec, gains)["spectral_radius"] < 1.0
+def _stable(spec, gains, tracking=None) -> bool:
+    return analyse(spec, gains, tracking)["spectral_radius"] < 1.0
 
 
 def _scale_search(pred, hi_limit=64.0, iters=12) -> tuple[float, float]:
@@ -140,22 +154,31 @@ def _scale_search(pred, hi_limit=64.0, iters=12) -> tuple[float, float]:
     return down, up
 
 
-def margins(spec: LoopSpec, gains: SosmGains) -> dict:
-    res = analyse(spec, gains)
+def margins(spec: LoopSpec, gains: SosmGains, tracking: TrackingParams | None = None) -> dict:
+    """Paper mode (``tracking`` None): position gains = k1, k2, k̄1, k̄2 of eq. 38; tracking mode:
+    K_p and K_v of the position loop."""
+    res = analyse(spec, gains, tracking)
+    res["mode"] = "paper" if tracking is None else "tracking"
     if not res["stable"]:
         res.update(kd_factor_range=None, position_gain_factor_range=None, delay_margin_s=0.0)
         return res
     res["kd_factor_range"] = _scale_search(
-        lambda c: _stable(spec, dataclasses.replace(gains, kd_diag=tuple(c * k for k in gains.kd_diag))))
-    res["position_gain_factor_range"] = _scale_search(
-        lambda c: _stable(spec, dataclasses.replace(gains, k1=c * gains.k1, k2=c * gains.k2,
-                                                    k1_bar=c * gains.k1_bar, k2_bar=c * gains.k2_bar)))
+        lambda c: _stable(spec, dataclasses.replace(gains, kd_diag=tuple(c * k for k in gains.kd_diag)), tracking))
+    if tracking is None:
+        res["position_gain_factor_range"] = _scale_search(
+            lambda c: _stable(spec, dataclasses.replace(gains, k1=c * gains.k1, k2=c * gains.k2,
+                                                        k1_bar=c * gains.k1_bar, k2_bar=c * gains.k2_bar)))
+    else:
+        res["position_gain_factor_range"] = _scale_search(
+            lambda c: _stable(spec, gains, dataclasses.replace(tracking, kp_diag=tuple(c * k for k in tracking.kp_diag),
+                                                               kv_diag=tuple(c * k for k in tracking.kv_diag))))
     lo, hi = 0.0, 0.2
-    if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + hi), gains):
+    if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + hi), gains, tracking):
         res["delay_margin_s"] = hi
     else:
         for _ in range(10):
             m = 0.5 * (lo + hi)
-            lo, hi = (m, hi) if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + m), gains) else (lo, m)
+            lo, hi = (m, hi) if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + m), gains, tracking) \
+                else (lo, m)
         res["delay_margin_s"] = lo
     return res

@@ -1,0 +1,386 @@
+"""``quadfly bench control``: the SOSM (paper mode and tracking mode) against the controllers users
+would pick instead (Lee's SE(3) controller, a PX4-style cascaded PID), on one harness and one world.
+
+World: the paper's vehicle, motors with thrust-to-weight 3 and a 30 ms first-order lag, driven
+through the suite's priority mixer (``quad_bridge.mixer``: yaw given up first, then roll/pitch, then
+collective; what the bridge runs for a real vehicle) with the true geometry, motion capture at 75 Hz with 10 ms latency, 1 ms jitter and noise (0.5 mm,
+2 mrad, 0.01 m/s, 0.02 rad/s per axis), plant RK4 at 1 kHz (config/sim_flight.yaml). Each controller
+runs once per motion-capture sample, on that sample, with the measured interval; its command is held
+until the next one. Every run starts hovering at the start point and settles ``settle_s`` first.
+
+Scores (truth against the reference, at each sample's release):
+  step     overshoot [%] and 2 % settling time of the stepped axis; RMS/max of the 3-D error
+  circle   RMS / max error after the first (ramp-in) period; flown radius (mean distance from the
+           centre in the horizontal plane over the same window)
+  helix, figure-eight   RMS / max after the first period
+  loop     max attitude error during the loops, altitude lost, loops completed, recovered
+  all      crashed: ground contact, an error beyond crash_error_m, or a non-finite command
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quad_bridge.mixer import Mixer, MixerParams
+from quad_common.config import Validated, from_params, param
+from quad_common.params_file import node_params
+from quad_sim_node.rigid_body import PlantState
+from quad_sim_node.simulator import SimParams, Simulator
+from quad_sosm_control import frames
+from quad_sosm_control import quaternion as qt
+from quad_sosm_control.baselines import CascadedPid, LeeParams, LeeSe3, PaperSosm, PidParams
+from quad_sosm_control.control_api import AttitudeTarget, State, Target
+from quad_sosm_control.flatness import FlatPoint
+from quad_sosm_control.gains import SosmGains
+from quad_sosm_control.references import PaperLoopParams, PaperLoopReference
+from quad_sosm_control.tracking import TrackingParams, TrackingSosm
+from quad_sosm_control.trajectories import Circle, FigureEight, Step
+
+from . import config
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class BenchParams(Validated):
+    seeds: tuple[float, ...] = param("motion-capture noise seeds")
+    settle_s: float = param("hover before each scenario", "s", lo=0.0)
+    hold_command_timeout_s: float = param("the vehicle holds the last command this long", "s", lo=0.0, lo_open=True)
+    start_enu_m: Vec3 = param("start point", "m")
+    step_m: Vec3 = param("step", "m")
+    step_duration_s: float = param("step scenario length", "s", lo=0.0, lo_open=True)
+    circle_radius_m: float = param("circle radius", "m", lo=0.0, lo_open=True)
+    circle_periods: float = param("periods flown (the first is the ramp-in)", "", lo=2.0)
+    helix_freq_hz: float = param("helix frequency", "Hz", lo=0.0, lo_open=True)
+    helix_climb_mps: float = param("helix climb rate", "m/s")
+    figure_eight_radius_m: float = param("figure-eight half width", "m", lo=0.0, lo_open=True)
+    figure_eight_freq_hz: float = param("figure-eight frequency", "Hz", lo=0.0, lo_open=True)
+    loop_start_height_m: float = param("loop scenario start height", "m", lo=1.0)
+    loop_recover_height_m: float = param("loop scenario recovery height", "m", lo=0.5)
+    loop_after_s: float = param("flown after the loops", "s", lo=0.0)
+    robust_mass_factor: float = param("mass factor of the robustness case", "", lo=0.5, hi=3.0)
+    robust_inertia_factor: float = param("inertia factor of the robustness case", "", lo=0.5, hi=3.0)
+    robust_gust_n: Vec3 = param("gust force, world ENU", "N")
+    robust_gust_duration_s: float = param("gust length", "s", lo=0.0)
+    robust_dropout_s: float = param("motion-capture outage length", "s", lo=0.0)
+    robust_dropout_probability: float = param("random dropouts during the robustness cases", "", lo=0.0, hi=0.5)
+    crash_error_m: float = param("error counted as a crash", "m", lo=0.0, lo_open=True)
+
+
+@dataclass
+class Scenario:
+    name: str
+    kind: str                          # step | track | loop
+    duration_s: float
+    target: object                     # t -> Target
+    score_from_s: float = 0.0
+    center: Vec3 | None = None
+    sim: SimParams | None = None       # world override
+    loop_window: tuple[float, float] | None = None
+    loop_count: int = 0
+
+
+def _pos_target(src):
+    return lambda t: Target(src.at(t))
+
+
+def scenarios(b: BenchParams, world: SimParams, mass: float, gravity: float) -> list[Scenario]:
+    s0 = tuple(b.start_enu_m)
+    r = b.circle_radius_m
+    center = (s0[0] - r, s0[1], s0[2])          # the circle starts at the start point
+    out = [Scenario("step_1m", "step", b.step_duration_s, _pos_target(Step(s0, b.step_m)))]
+    for f in (0.3, 1.0):
+        T = 1.0 / f
+        out.append(Scenario(f"circle_{f:.1f}hz", "track", b.circle_periods * T,
+                            _pos_target(Circle(center, r, f, T)), T, center))
+    T = 1.0 / b.helix_freq_hz
+    out.append(Scenario("helix", "track", b.circle_periods * T,
+                        _pos_target(Circle(center, r, b.helix_freq_hz, T, b.helix_climb_mps)), T))
+    T = 1.0 / b.figure_eight_freq_hz
+    out.append(Scenario("figure_eight", "track", 3 * T,
+                        _pos_target(FigureEight(s0, b.figure_eight_radius_m, b.figure_eight_freq_hz, T)), T))
+    lp = PaperLoopParams(rise_height_m=b.loop_start_height_m, loop_start_s=1.0, loop_rate_hz=5.0, loop_count=4,
+                         loop_axis="x", recover_height_m=b.loop_recover_height_m)
+    loop_start = (s0[0], s0[1], b.loop_start_height_m)
+    ref = PaperLoopReference(lp, frames.vec_i_from_enu((s0[0], s0[1], 0.0)))
+    hover = mass * gravity
+
+    def loop_target(t):
+        rr = ref.at(t)
+        pos = frames.vec_enu_from_i(rr.pos_i)
+        if rr.position_control:
+            return Target(FlatPoint(pos), segment=rr.segment)
+        return Target(FlatPoint(pos), AttitudeTarget(frames.q_enu_flu_from_q_ia(rr.q_id),
+                                                     frames.vec_flu_from_a(rr.omega_d_a), hover), rr.segment)
+    loop = Scenario("paper_loop", "loop", ref.loop_end_s + b.loop_after_s, loop_target, 0.0, loop_start,
+                    loop_window=(lp.loop_start_s, ref.loop_end_s), loop_count=lp.loop_count)
+    out.append(loop)
+    # robustness: the 0.3 Hz circle in a changed world
+    T = 1.0 / 0.3
+    circ = _pos_target(Circle(center, r, 0.3, T))
+    v = world.vehicle
+    J = v.inertia_flu_kgm2
+    cases = {
+        "robust_mass": dataclasses.replace(world, vehicle=dataclasses.replace(v, mass_kg=v.mass_kg * b.robust_mass_factor)),
+        "robust_inertia": dataclasses.replace(world, vehicle=dataclasses.replace(
+            v, inertia_flu_kgm2=tuple(x * b.robust_inertia_factor for x in J))),
+        "robust_gust": dataclasses.replace(world, disturbances=dataclasses.replace(
+            world.disturbances, gust_force_w_n=tuple(b.robust_gust_n), gust_start_s=b.settle_s + 1.5 * T,
+            gust_duration_s=b.robust_gust_duration_s)),
+        "robust_dropouts": dataclasses.replace(world, mocap=dataclasses.replace(
+            world.mocap, outage_start_s=b.settle_s + 2.0 * T, outage_duration_s=b.robust_dropout_s,
+            dropout_probability=b.robust_dropout_probability)),
+    }
+    for name, w in cases.items():
+        out.append(Scenario(name, "track", b.circle_periods * T, circ, T, center, sim=w))
+    return out
+
+
+def _angle_between(q1, q2) -> float:
+    return qt.angle(qt.mul(qt.conj(q1), q2))
+
+
+def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -> dict:
+    w = sc.sim or world
+    w = dataclasses.replace(w, mocap=dataclasses.replace(w.mocap, seed=int(seed)),
+                            command_timeout_s=b.hold_command_timeout_s)
+    first = sc.target(-1.0)               # before the scenario starts: where the vehicle hovers
+    start = sc.center if sc.kind == "loop" else first.point.pos_enu
+    sim = Simulator(w, PlantState.at_rest(tuple(start)))
+    hover = w.vehicle.mass_kg * w.vehicle.gravity_mps2
+    sim.motors.thrust_n = [hover / 4] * 4
+    mp = w.motors
+    mixer = Mixer(MixerParams("x", mp.positions_flu_m, mp.yaw_signs, mp.yaw_moment_coeff_m, mp.thrust_min_n,
+                              mp.thrust_max_n))
+    sim.set_motor_commands(list(mixer.mix(hover, (0.0, 0.0, 0.0)).thrust_n))
+    controller.reset()
+    t0 = b.settle_s
+    t_end = t0 + sc.duration_s
+    last_stamp = None
+    rows = []                    # t, truth xyz, ref xyz, att err, q_w..z truth
+    crashed, why = False, ""
+    loops_angle = 0.0
+    while sim.t_s < t_end and not crashed:
+        samples = sim.advance_to_next_event(t_end)
+        if not samples:
+            break                        # the last plant step before t_end is done
+        for smp in samples:
+            t = smp.stamp_s - t0
+            tgt = sc.target(t) if t >= 0 else (
+                Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
+            dt = 0.0 if last_stamp is None else smp.stamp_s - last_stamp
+            last_stamp = smp.stamp_s
+            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, smp.omega), tgt, dt)
+            if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
+                crashed, why = True, "non-finite command"
+                break
+            sim.set_motor_commands(list(mixer.mix(cmd.thrust_n, cmd.torque_flu).thrust_n))
+            st = sim.state
+            tt = sim.t_s - t0
+            ref_now = sc.target(tt) if tt >= 0 else tgt
+            att = _angle_between(st.q_wb, ref_now.attitude.q_enu_flu) if ref_now.attitude is not None else math.nan
+            rows.append((tt, *st.pos_w, *ref_now.point.pos_enu, att, *st.q_wb))
+            err = math.dist(st.pos_w, ref_now.point.pos_enu)
+            if st.pos_w[2] <= 0.01:
+                crashed, why = True, "ground contact"
+            elif sc.kind != "loop" and err > b.crash_error_m:      # the loop's recovery starts 4 m off
+                crashed, why = True, f"error {err:.2f} m"
+    a = np.array(rows)
+    out = {"seed": int(seed), "crashed": crashed, "crash_reason": why, "_trace": a if len(a) else None}
+    if crashed:
+        out["crash_time_s"] = float(a[-1, 0]) if len(a) else 0.0
+    if not len(a) or (crashed and sc.kind != "loop"):
+        return out             # a crashed loop still says how far it got
+    t, p, r = a[:, 0], a[:, 1:4], a[:, 4:7]
+    m = t >= sc.score_from_s
+    e = np.linalg.norm(p - r, axis=1)
+    out["rms_m"] = float(np.sqrt(np.mean(e[m] ** 2)))
+    out["max_m"] = float(e[m].max())
+    if sc.kind == "step":
+        axis = int(np.argmax(np.abs(b.step_m)))
+        size = b.step_m[axis]
+        x = (p[:, axis] - r[0, axis]) / size                # 0 -> 1
+        post = t >= 0
+        out["overshoot_pct"] = float(max(0.0, (x[post].max() - 1.0) * 100.0))
+        outside = np.nonzero(post & (np.abs(x - 1.0) > 0.02))[0]
+        out["settling_s"] = float(t[outside[-1]] if len(outside) else 0.0)
+        if len(outside) and outside[-1] == len(t) - 1:
+            out["settling_s"] = math.inf
+    if sc.center is not None and sc.kind == "track":
+        d = np.hypot(p[m, 0] - sc.center[0], p[m, 1] - sc.center[1])
+        out["radius_m"] = float(d.mean())
+    if sc.kind == "loop":
+        lo, hi = sc.loop_window
+        w_ = (t >= lo) & (t < hi)
+        out["attitude_error_max_deg"] = float(np.degrees(np.nanmax(a[w_, 7]))) if w_.any() else math.nan
+        out["altitude_lost_m"] = float(b.loop_start_height_m - p[t >= lo, 2].min())
+        # loops completed: the body z axis' accumulated rotation about world x during the window
+        q = a[w_, 8:12]
+        zb = np.array([qt.rotate(tuple(qq), (0.0, 0.0, 1.0)) for qq in q])
+        ang = np.unwrap(np.arctan2(zb[:, 1], zb[:, 2]))
+        out["loops_completed"] = float(abs(ang[-1] - ang[0]) / (2 * math.pi)) if len(ang) else 0.0
+        final_err = float(np.linalg.norm(p[-1] - r[-1]))
+        out["final_error_m"] = final_err
+        out["recovered"] = bool(final_err < 0.1 and not crashed)
+        out.pop("rms_m")
+        out.pop("max_m")
+    return out
+
+
+def controllers(d: Path, bench_file: Path, tracking_file: Path, paper_file: Path) -> dict:
+    def section(node):
+        return node_params(bench_file, node)
+    lee = LeeSe3(from_params(LeeParams, section("lee_se3"), source=f"{bench_file} [lee_se3]"))
+    pid = CascadedPid(from_params(PidParams, section("cascaded_pid"), source=f"{bench_file} [cascaded_pid]"))
+    tr = node_params(tracking_file, "sosm_controller")
+    tracking = TrackingSosm(from_params(SosmGains, tr, "gains.", strict=False, source=str(tracking_file)),
+                            from_params(TrackingParams, tr, "tracking.", strict=False, source=str(tracking_file)))
+    paper = PaperSosm(config.load_gains(paper_file))
+    return {c.name: c for c in (tracking, paper, lee, pid)}
+
+
+FIELDS = ("rms_m", "max_m", "overshoot_pct", "settling_s", "radius_m", "attitude_error_max_deg", "altitude_lost_m",
+          "loops_completed", "final_error_m")
+
+
+def summarise(runs: list[dict]) -> dict:
+    """Per controller and scenario: median and worst (max, or min for loops_completed) over seeds."""
+    out: dict = {}
+    for r in runs:
+        out.setdefault(r["controller"], {}).setdefault(r["scenario"], []).append(r)
+    summary = {}
+    for c, scs in out.items():
+        for s, rs in scs.items():
+            d = {"crashed": sum(r["crashed"] for r in rs), "runs": len(rs)}
+            for f in FIELDS:
+                vals = [r[f] for r in rs if f in r]
+                if vals:
+                    d[f] = {"median": float(np.median(vals)),
+                            "worst": float(min(vals) if f == "loops_completed" else max(vals))}
+            if any("recovered" in r for r in rs):
+                d["recovered"] = sum(bool(r.get("recovered")) for r in rs)
+            summary.setdefault(c, {})[s] = d
+    return summary
+
+
+def markdown(summary: dict, meta: dict) -> str:
+    cs = list(summary)
+    scen = list(next(iter(summary.values())))
+    lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
+
+    def cell(d, f, scale=1.0, fmt="{:.1f}"):
+        if f not in d:
+            return "✗ all" if d["crashed"] == d["runs"] else "—"
+        v = d[f]
+        txt = f"{fmt.format(v['median'] * scale)} ({fmt.format(v['worst'] * scale)})"
+        return txt + (f" ✗{d['crashed']}" if d["crashed"] else "")
+    lines += ["| scenario | figure | " + " | ".join(cs) + " |", "|---|---|" + "---|" * len(cs)]
+    figs = {"step_1m": [("overshoot_pct", "overshoot [%]", 1, "{:.1f}"), ("settling_s", "2 % settling [s]", 1, "{:.2f}")],
+            "paper_loop": [("attitude_error_max_deg", "attitude error max [deg]", 1, "{:.0f}"),
+                           ("altitude_lost_m", "altitude lost [m]", 1, "{:.2f}"),
+                           ("loops_completed", "loops completed", 1, "{:.2f}"),
+                           ("final_error_m", "error at the end [m]", 1, "{:.3f}")]}
+    for s in scen:
+        rows = figs.get(s, [("rms_m", "RMS [cm]", 100, "{:.1f}"), ("max_m", "max [cm]", 100, "{:.1f}")])
+        if s.startswith("circle") or s.startswith("robust"):
+            rows = rows + [("radius_m", "flown radius [m]", 1, "{:.3f}")]
+        for f, label, scale, fmt in rows:
+            lines.append(f"| {s} | {label} | " + " | ".join(cell(summary[c][s], f, scale, fmt) for c in cs) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plots(traces: dict, out: Path) -> list[str]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    files = []
+    for scen, title in (("circle_1.0hz", "Circle r = 0.5 m at 1.0 Hz (seed 1, after ramp-in)"),
+                        ("circle_0.3hz", "Circle r = 0.5 m at 0.3 Hz (seed 1)"), ("figure_eight", "Figure-eight (seed 1)")):
+        fig, ax = plt.subplots(figsize=(6.5, 6))
+        ref_drawn = False
+        for c, a in traces.get(scen, {}).items():
+            if a is None:
+                continue
+            if not ref_drawn:
+                ax.plot(a[:, 4], a[:, 5], "k--", lw=0.8, label="reference")
+                ref_drawn = True
+            ax.plot(a[:, 1], a[:, 2], lw=1.0, label=c)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title(title)
+        fig.tight_layout()
+        fig.savefig(out / f"{scen}.png", dpi=110)
+        plt.close(fig)
+        files.append(f"{scen}.png")
+    for scen, col, label in (("step_1m", 1, "x [m]"), ("paper_loop", 3, "z [m]")):
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for c, a in traces.get(scen, {}).items():
+            if a is not None:
+                ax.plot(a[:, 0], a[:, col], label=c)
+        a0 = next((a for a in traces.get(scen, {}).values() if a is not None), None)
+        if a0 is not None:
+            ax.plot(a0[:, 0], a0[:, col + 3], "k--", lw=0.8, label="reference")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        ax.set_title({"step_1m": "Step of 1 m in x (seed 1)", "paper_loop": "The paper's loop: altitude (seed 1)"}[scen])
+        fig.tight_layout()
+        fig.savefig(out / f"{scen}.png", dpi=110)
+        plt.close(fig)
+        files.append(f"{scen}.png")
+    return files
+
+
+def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=None, only=None, progress=True) -> dict:
+    d = config.config_dir()
+    bench_file = Path(bench_file or d / "control_bench.yaml")
+    tracking_file = Path(tracking_file or d / "controller_tracking_75hz.yaml")
+    paper_file = Path(paper_file or d / "controller_flight_75hz.yaml")
+    b = from_params(BenchParams, node_params(bench_file, "quadfly_bench_control"),
+                    source=f"{bench_file} [quadfly_bench_control]")
+    world = config.load_sim_node([d / "paper_vehicle.yaml", d / "sim_flight.yaml"])
+    world = SimParams(**{f.name: getattr(world, f.name) for f in dataclasses.fields(SimParams)})
+    ctrls = controllers(d, bench_file, tracking_file, paper_file)
+    scs = scenarios(b, world, world.vehicle.mass_kg, world.vehicle.gravity_mps2)
+    if only:
+        scs = [s for s in scs if any(o in s.name for o in only)]
+    out.mkdir(parents=True, exist_ok=True)
+    runs, traces = [], {}
+    total = len(ctrls) * len(scs) * len(b.seeds)
+    k, wall0 = 0, time.monotonic()
+    for sc in scs:
+        for name, c in ctrls.items():
+            for seed in b.seeds:
+                k += 1
+                r = run(c, sc, world, b, int(seed))
+                tr = r.pop("_trace", None)
+                if int(seed) == int(b.seeds[0]):
+                    traces.setdefault(sc.name, {})[name] = tr
+                r.update(controller=name, scenario=sc.name)
+                runs.append(r)
+                if progress:
+                    fig = ("crashed: " + r["crash_reason"]) if r["crashed"] else \
+                        ", ".join(f"{f} {r[f]:.3g}" for f in FIELDS if f in r)
+                    print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {sc.name:<16} "
+                          f"{name:<14} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
+    summary = summarise(runs)
+    meta = {"seeds": [int(s) for s in b.seeds], "world": "config/paper_vehicle.yaml + config/sim_flight.yaml",
+            "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name},
+            "command": "quadfly bench control --out " + str(out),
+            "wall_s": time.monotonic() - wall0}
+    res = {"meta": meta, "runs": runs, "summary": summary}
+    (out / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
+    (out / "results.md").write_text(markdown(summary, meta))
+    res["plots"] = plots(traces, out)
+    return res
