@@ -27,11 +27,11 @@ from ros_helpers import BEST_EFFORT, LATCHED, Probe, finite, new_domain_id, ros_
 pytestmark = pytest.mark.timeout(300)
 
 
-def fly_process(out, domain, config_dir=CONFIG):
+def fly_process(out, domain, config_dir=CONFIG, *extra):
     return subprocess.Popen([sys.executable, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet",
                              "--sim", str(config_dir / "paper_vehicle.yaml"), "--sim", str(config_dir / "sim_flight.yaml"),
                              "--controller", str(config_dir / "controller_flight_75hz.yaml"),
-                             "--mission", str(config_dir / "mission.yaml")],
+                             "--mission", str(config_dir / "mission.yaml"), *extra],
                             env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -140,7 +140,10 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     each, never publish a non-finite command, and the mission must still succeed."""
     domain = new_domain_id()
     out = tmp_path / "flight"
-    fly = fly_process(out, domain)
+    # Not recorded: a repeated stamp is only seen if the copy reaches the controller's depth-1 best-effort
+    # subscription after its original has been taken; the recorder's load on 2 cores made them coalesce
+    # (0 rejections in one clean-clone run). The input defence, not the recorder, is under test here.
+    fly = fly_process(out, domain, CONFIG, "--no-record")
     probe = Probe(domain, "saboteur", use_sim_time=True)
     sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0}
     try:

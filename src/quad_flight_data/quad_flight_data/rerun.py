@@ -272,6 +272,14 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     for t, kind, r in timed[ti:]:
         emit(core.tick(t)) if kind == "tick" else apply(r)
         note_state()
+    if recorded:    # commands from before the recorder had subscribed to command_wrench
+        first_cmd = min(recorded)
+        early = [ns for ns in replayed if ns < first_cmd]
+        for ns in early:
+            del replayed[ns]
+        if early:
+            rep.warnings.append(f"{len(early)} replayed commands stamped before the first recorded one "
+                                "(the recorder was not yet subscribed to command_wrench): not compared")
     rep.commands_replayed = len(replayed)
     rep.states_replayed = _dedupe(states)
     rep.states_recorded = _dedupe(rep.states_recorded) if rep.states_recorded else rep.states_replayed[:0]
