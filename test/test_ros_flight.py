@@ -140,10 +140,7 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     each, never publish a non-finite command, and the mission must still succeed."""
     domain = new_domain_id()
     out = tmp_path / "flight"
-    # Not recorded: a repeated stamp is only seen if the copy reaches the controller's depth-1 best-effort
-    # subscription after its original has been taken; the recorder's load on 2 cores made them coalesce
-    # (0 rejections in one clean-clone run). The input defence, not the recorder, is under test here.
-    fly = fly_process(out, domain, CONFIG, "--no-record")
+    fly = fly_process(out, domain)
     probe = Probe(domain, "saboteur", use_sim_time=True)
     sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0}
     try:
@@ -199,8 +196,14 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     diag = s["diagnostics"]["sosm_controller: flight"]
     for kind, n in sent.items():
         assert n > 0
+        if kind == "repeated_stamp":
+            # The echoed copy races the sim's next pose (lockstep publishes it ~2 ms after the
+            # command): before it, the copy is a repeated stamp; after it, a stale one (2 of 2 clean-
+            # clone runs on 2 cores). Either way it must be rejected; the core tests pin each reason.
+            assert int(diag["rejected_repeated_stamp"]) + int(diag["rejected_stale_stamp"]) >= 2, diag
+            continue
         # Best effort on localhost: nearly all arrive; a copy that overtakes its original makes the
-        # original the repeated one - either way one of the two is rejected as repeated.
+        # original the repeated one - either way one of the two is rejected.
         assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
     rec = json.loads((out / "recording.json").read_text())
     assert rec["cmd"] and all(finite(*c[1:]) for c in rec["cmd"])
