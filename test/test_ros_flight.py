@@ -89,6 +89,23 @@ def test_mission_over_dds_in_lockstep(tmp_path, offline):
     assert "mission: success" in stdout
 
 
+def test_tracking_mode_mission_over_dds(tmp_path):
+    """The node in tracking mode (its parameters declared from the same dataclasses, mode and
+    tracking.* included): the standard mission succeeds and its slow circle, which paper mode flies
+    at ~19 cm RMS (eq. 38 lags), is flown within 3 cm (measured 1.6 cm over DDS, 1.5 cm offline)."""
+    out = tmp_path / "flight"
+    p = subprocess.Popen([sys.executable, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet", "--no-record",
+                          "--controller", str(CONFIG / "controller_tracking_75hz.yaml")],
+                         env=ros_env(new_domain_id()), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = p.communicate(timeout=280)
+    assert p.returncode == 0, stdout + stderr
+    s = json.loads((out / "summary.json").read_text())
+    ph = {x["name"]: x for x in s["phases"]}
+    assert s["result"] == "success" and ph["circle"]["rms_m"] < 0.03, ph["circle"]
+    for name in ("waypoint_1", "waypoint_2", "waypoint_3", "waypoint_4"):
+        assert ph[name]["final_m"] < 0.03, (name, ph[name])
+
+
 def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
     """The sim stops publishing at t = 30 s of simulated time (an outage window; lockstep runs faster
     than the probe's service calls, so the take-off must be well clear of it), hovering at 1 m.
