@@ -96,3 +96,35 @@ def test_runtime_parameter_changes_are_validated_and_atomic():
         probe.close()
         p.terminate()
         p.wait(10)
+
+
+def test_a_stop_that_stalls_ends_the_process_with_its_stacks(tmp_path):
+    """The shared node skeleton: after Ctrl-C, a node whose spin never returns (here: it swallows the
+    interrupt) is ended TEARDOWN_GRACE_S later, with every thread's stack on stderr, instead of
+    living on (a realtime sim once outlived SIGINT by 20 s in the colcon test)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    code = (
+        "import time\n"
+        "from rclpy.node import Node\n"
+        "from quad_common import ros_node\n"
+        "ros_node.TEARDOWN_GRACE_S = 1.0\n"
+        "def spin(n):\n"
+        "    print('spinning', flush=True)\n"
+        "    while True:\n"
+        "        try:\n"
+        "            time.sleep(0.05)\n"
+        "        except KeyboardInterrupt:\n"
+        "            pass\n"
+        "ros_node.run_node(lambda: Node('stuck'), 'stuck', spin=spin)\n")
+    p = subprocess.Popen([sys.executable, "-c", code], env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "spinning"
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=20)
+    took = time.monotonic() - t0
+    assert 0.9 < took < 8.0, took                       # the grace period, not the test's timeout
+    assert "the stop stalled for 1 s" in err and "in spin" in err     # the stack names where it was

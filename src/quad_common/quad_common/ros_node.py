@@ -11,7 +11,11 @@ accepted changes are handed over as one new, complete parameter set.
 """
 from __future__ import annotations
 
+import faulthandler
+import os
 import sys
+import threading
+import time
 import typing
 from collections.abc import Callable, Iterable
 from typing import Any, Generic, TypeVar
@@ -158,6 +162,10 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
     runs before it is destroyed. Returns the process exit code."""
     rclpy.init(args=args)
     node = None
+    # The clock starts when the stop does: at Ctrl-C/SIGTERM (rclpy's C signal handler shuts the
+    # context down, without Python's on_shutdown callbacks: a watcher thread sees it) or when the
+    # spin returns, whichever comes first; a stall anywhere after that ends the process.
+    stall = _StallGuard(name, rclpy.get_default_context())
     try:
         node = factory()
         (spin or rclpy.spin)(node)
@@ -172,6 +180,7 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
         # Ctrl-C shut the context down under a spinning executor: rclpy then raises RCLError
         # ("context is not valid") from the wait set instead of ExternalShutdownException. A clean stop.
     finally:
+        stall.arm()
         if node is not None:
             if on_exit is not None:
                 try:
@@ -180,4 +189,45 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
                     print(f"{name}: on exit: {e}", file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
+        stall.cancel()
     return 0
+
+
+TEARDOWN_GRACE_S = 10.0
+
+
+class _StallGuard:
+    """A stop that stalls (seen once in the colcon test: a realtime sim still up 20 s after SIGINT, not
+    reproduced in 12 tries since) must not keep the process alive: TEARDOWN_GRACE_S after the stop
+    began, the stacks of every thread go to stderr (for whoever finds it) and the process exits."""
+
+    def __init__(self, name: str, context):
+        self.name = name
+        self._timer = None
+        self._lock = threading.Lock()
+        self._context = context
+        threading.Thread(target=self._watch, daemon=True, name="stop-watch").start()
+
+    def _watch(self) -> None:
+        while self._context.ok():
+            time.sleep(0.1)
+        self.arm()
+
+    def arm(self) -> None:
+        with self._lock:
+            if self._timer is None:
+                self._timer = threading.Timer(TEARDOWN_GRACE_S, self._fire)
+                self._timer.daemon = True
+                self._timer.start()
+
+    def cancel(self) -> None:
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+
+    def _fire(self) -> None:
+        print(f"{self.name}: the stop stalled for {TEARDOWN_GRACE_S:.0f} s; stacks follow, then exit",
+              file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(0)
