@@ -124,7 +124,12 @@ def test_a_stop_that_stalls_ends_the_process_with_its_stacks(tmp_path):
     assert p.stdout.readline().strip() == "spinning"
     t0 = time.monotonic()
     p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=20)
+    try:
+        _, err = p.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        p.kill()                                       # never leave it behind
+        p.communicate()
+        pytest.fail("the stalled node was still alive 20 s after SIGINT")
     took = time.monotonic() - t0
     assert 0.9 < took < 8.0, took                       # the grace period, not the test's timeout
     assert "the stop stalled for 1 s" in err and "in spin" in err     # the stack names where it was
