@@ -166,7 +166,6 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
     last_stamp = None
     rows = []                    # t, truth xyz, ref xyz, att err, q_w..z truth
     crashed, why = False, ""
-    loops_angle = 0.0
     while sim.t_s < t_end and not crashed:
         samples = sim.advance_to_next_event(t_end)
         if not samples:

@@ -11,7 +11,6 @@
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from quad_common.config import Validated, param
@@ -20,7 +19,7 @@ from . import flatness, frames
 from . import quaternion as qt
 from .control_api import State, Target, Wrench
 from .gains import SosmGains
-from .quaternion import Quat, Vec3
+from .quaternion import Vec3
 from .sosm import Measurement, Reference, SosmController
 
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -40,17 +39,6 @@ def _matmul(a: Mat3, b: Mat3) -> Mat3:
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _thrust_vector(ref, pos, vel, kp, kv, ki_state, g, tilt_max) -> Vec3:
-    a = [ref.acc_enu[i] + kp[i] * (ref.pos_enu[i] - pos[i]) + kv[i] * (ref.vel_enu[i] - vel[i]) + ki_state[i]
-         for i in range(3)]
-    a[2] = max(a[2] + g, 0.1 * g)
-    h, hmax = math.hypot(a[0], a[1]), a[2] * math.tan(tilt_max)
-    if h > hmax:
-        a[0] *= hmax / h
-        a[1] *= hmax / h
-    return (a[0], a[1], a[2])
 
 
 @dataclass(frozen=True)
@@ -90,8 +78,10 @@ class LeeSe3:
         if target.attitude is not None:
             q_d, w_d, thrust = target.attitude.q_enu_flu, target.attitude.omega_flu, target.attitude.thrust_n
         else:
-            f = _thrust_vector(target.point, s.pos_enu, s.vel_enu, p.kx, p.kv, (0.0, 0.0, 0.0), p.gravity_mps2,
-                               p.tilt_max_rad)
+            ref = target.point
+            a = [ref.acc_enu[i] + p.kx[i] * (ref.pos_enu[i] - s.pos_enu[i]) + p.kv[i] * (ref.vel_enu[i] - s.vel_enu[i])
+                 for i in range(3)]
+            f = flatness.limit_specific_force((a[0], a[1], a[2] + p.gravity_mps2), p.gravity_mps2, p.tilt_max_rad)
             q_d, w_d, _, _ = flatness.desired(target.point, f)
             b3 = (R[0][2], R[1][2], R[2][2])
             thrust = min(p.thrust_max_n, max(0.0, p.mass_kg * sum(a * b for a, b in zip(f, b3))))
@@ -157,8 +147,7 @@ class CascadedPid:
                 e = v_sp[i] - s.vel_enu[i]
                 self._vi[i] = min(p.vel_i_max_mps2, max(-p.vel_i_max_mps2, self._vi[i] + p.vel_i[i] * e * dt_s))
                 acc.append(ref.acc_enu[i] + p.vel_p[i] * e + self._vi[i] - p.vel_d[i] * dv[i])
-            f = _thrust_vector(flatness.FlatPoint(s.pos_enu, acc_enu=tuple(acc)), s.pos_enu, s.vel_enu,
-                               (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), p.gravity_mps2, p.tilt_max_rad)
+            f = flatness.limit_specific_force((acc[0], acc[1], acc[2] + p.gravity_mps2), p.gravity_mps2, p.tilt_max_rad)
             q_d, _ = flatness.attitude_from_acceleration(f, ref.yaw_rad)
             w_ff = (0.0, 0.0, ref.yaw_rate_rps)
             zb = qt.rotate(s.q_enu_flu, (0.0, 0.0, 1.0))

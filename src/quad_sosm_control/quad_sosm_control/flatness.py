@@ -52,6 +52,24 @@ def _unit(a: Vec3) -> tuple[Vec3, float]:
     return (a[0] / n, a[1] / n, a[2] / n), n
 
 
+def limit_specific_force(acc_cmd_enu: Vec3, gravity_mps2: float, tilt_max_rad: float,
+                         acc_max_mps2: float = math.inf) -> Vec3:
+    """A commanded specific force (gravity included, ENU) made flyable: the vertical part at least
+    0.1 g (never ask for downward force) and at most ``acc_max``; the horizontal part shortened (its
+    direction kept) to the tilt limit and to what ``acc_max`` leaves once the vertical part is served
+    (altitude first: a saturated vehicle that keeps its tilt loses height, then everything)."""
+    x, y, z = acc_cmd_enu
+    z = max(z, 0.1 * gravity_mps2)
+    hmax = z * math.tan(tilt_max_rad)
+    z = min(z, acc_max_mps2)
+    hmax = min(hmax, math.sqrt(max(0.0, acc_max_mps2 * acc_max_mps2 - z * z)))
+    h = math.hypot(x, y)
+    if h > hmax:
+        x *= hmax / h
+        y *= hmax / h
+    return (x, y, z)
+
+
 def attitude_from_acceleration(acc_cmd_enu: Vec3, yaw_rad: float) -> tuple[Quat, tuple[Vec3, Vec3, Vec3]]:
     """q_d (ENU <- FLU) whose body z is along ``acc_cmd_enu`` (not zero), and its axes (x, y, z) in ENU.
 

@@ -20,7 +20,6 @@ What replaces what (docs/tracking-mode.md has the reasons and the measurements):
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from quad_common.config import Validated, param
@@ -100,20 +99,8 @@ class TrackingSosm:
         kappa = max(0.5, min(2.0, (g.gravity_mps2 + self._int[2]) / g.gravity_mps2))
         a[0] *= kappa
         a[1] *= kappa
-        # never ask for downward specific force, and limit the tilt: keep the vertical part, shrink
-        # the horizontal one
-        a[2] = max(a[2], 0.1 * g.gravity_mps2)
-        h = math.hypot(a[0], a[1])
-        hmax = a[2] * math.tan(p.tilt_max_rad)
-        # and the thrust: altitude first, what is left for the horizontal (a saturated vehicle that
-        # keeps its tilt loses height and then everything)
-        amax = p.thrust_max_n / g.mass_kg
-        a[2] = min(a[2], amax)
-        hmax = min(hmax, math.sqrt(max(0.0, amax * amax - a[2] * a[2])))
-        if h > hmax:
-            a[0] *= hmax / h
-            a[1] *= hmax / h
-        return (a[0], a[1], a[2])
+        return flatness.limit_specific_force((a[0], a[1], a[2]), g.gravity_mps2, p.tilt_max_rad,
+                                             p.thrust_max_n / g.mass_kg)
 
     def step(self, s: State, target: Target, dt_s: float) -> Wrench:
         g, p = self.gains, self.params
