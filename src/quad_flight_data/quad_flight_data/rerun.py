@@ -205,9 +205,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     for r in requests:
         by_after.setdefault(r.after_s, []).append(r)
     mocap_after = {stamp_to_s(e[3].header.stamp) for e in mocap}
-    for a in list(by_after):
-        if a is not None and a not in mocap_after:
-            rep.requests_unplaced += len(by_after[a])
+    # Requests whose sample is missing from the bag go in by their time, with the ticks.
+    unplaced = [r for a, rs in by_after.items() if a is not None and a not in mocap_after for r in rs]
+    rep.requests_unplaced = len(unplaced)
 
     def apply(r: Request) -> None:
         name = r.name
@@ -234,33 +234,31 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                                         f"{'ok' if ok else 'refused'} ({msg})")
         note_state()
 
-    # Requests whose sample is missing from the bag go in by their time, with the ticks.
-    timed = sorted([(ns * 1e-9, "tick", None) for ns in ticks] +
-                   [(r.t_s, "request", r) for a, rs in by_after.items() if a is not None and a not in mocap_after
-                    for r in rs], key=lambda e: e[0])
+    timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced], key=lambda e: e[0])
+
+    def run_timed(t: float, r: Request | None) -> None:
+        if r is None:
+            emit(core.tick(t))
+        else:
+            apply(r)
+        note_state()
     for r in by_after.get(None, []):
         apply(r)
     ti = 0
     last_seen = None
     n = len(mocap)
     for i, (t_ns, _, topic, m) in enumerate(mocap):
-        s = stamp_to_s(m.header.stamp)
-        now = s
-        while ti < len(timed) and timed[ti][0] <= now:
-            t, kind, r = timed[ti]
-            if kind == "tick":
-                emit(core.tick(t))
-            else:
-                apply(r)
-            note_state()
+        s = stamp_to_s(m.header.stamp)          # also the replay's ``now`` (see the module docstring)
+        while ti < len(timed) and timed[ti][0] <= s:
+            run_timed(*timed[ti])
             ti += 1
         stamp_ns_of[s] = t_ns
         if topic == t_pose:
             p, o = m.pose.position, m.pose.orientation
-            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), now))
+            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), s))
         else:
             v, w = m.twist.linear, m.twist.angular
-            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), now))
+            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), s))
         note_state()
         last = core.input.last
         if last is not None and last.stamp_s != last_seen:
@@ -269,9 +267,8 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                 apply(r)
         if progress and i % 2000 == 0:
             progress(i / max(1, n))
-    for t, kind, r in timed[ti:]:
-        emit(core.tick(t)) if kind == "tick" else apply(r)
-        note_state()
+    for e in timed[ti:]:
+        run_timed(*e)
     if recorded:    # commands from before the recorder had subscribed to command_wrench
         first_cmd = min(recorded)
         early = [ns for ns in replayed if ns < first_cmd]
@@ -281,10 +278,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             rep.warnings.append(f"{len(early)} replayed commands stamped before the first recorded one "
                                 "(the recorder was not yet subscribed to command_wrench): not compared")
     rep.commands_replayed = len(replayed)
-    rep.states_replayed = _dedupe(states)
-    rep.states_recorded = _dedupe(rep.states_recorded) if rep.states_recorded else rep.states_replayed[:0]
-    if not rep.states_recorded:
-        rep.states_replayed = []
+    # note_state() keeps only changes; the latched flight_state may repeat a state when re-sent
+    rep.states_recorded = _dedupe(rep.states_recorded)
+    rep.states_replayed = states if rep.states_recorded else []      # nothing recorded: nothing to compare
 
     # --- compare -------------------------------------------------------------------------------
     for f in WRENCH_FIELDS:
