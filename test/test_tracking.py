@@ -15,7 +15,7 @@ from quad_bringup import control_bench as cb
 from quad_bringup.flight_offline import OfflineFlight
 from quad_common.config import from_params
 from quad_common.params_file import node_params
-from quad_sosm_control import flatness, frames
+from quad_sosm_control import flatness
 from quad_sosm_control import quaternion as qt
 from quad_sosm_control.baselines import CascadedPid, LeeParams, LeeSe3, PaperSosm, PidParams
 from quad_sosm_control.control_api import AttitudeTarget, State, Target
@@ -192,11 +192,8 @@ def test_paper_sosm_adapter_is_eq_38_and_44():
 
 @pytest.fixture(scope="module")
 def bench_world():
-    d = CONFIG
-    b = from_params(cb.BenchParams, node_params(BENCH, "quadfly_bench_control"))
-    world = config.load_sim_node([d / "paper_vehicle.yaml", d / "sim_flight.yaml"])
-    world = cb.SimParams(**{f.name: getattr(world, f.name) for f in dataclasses.fields(cb.SimParams)})
-    return b, world, {s.name: s for s in cb.scenarios(b, world, 0.422, G)}
+    b, world = cb.load(BENCH, CONFIG)
+    return b, world, {s.name: s for s in cb.scenarios(b, world)}
 
 
 def test_tracking_mode_follows_the_0_3hz_circle(bench_world):

@@ -91,7 +91,15 @@ def _pos_target(src):
     return lambda t: Target(src.at(t))
 
 
-def scenarios(b: BenchParams, world: SimParams, mass: float, gravity: float) -> list[Scenario]:
+def load(bench_file: Path, config_dir: Path) -> tuple[BenchParams, SimParams]:
+    """The benchmark's settings and its world (the simulator's section, without the node's keys)."""
+    b = from_params(BenchParams, node_params(bench_file, "quadfly_bench_control"),
+                    source=f"{bench_file} [quadfly_bench_control]")
+    world = config.load_sim_node([config_dir / "paper_vehicle.yaml", config_dir / "sim_flight.yaml"])
+    return b, SimParams(**{f.name: getattr(world, f.name) for f in dataclasses.fields(SimParams)})
+
+
+def scenarios(b: BenchParams, world: SimParams) -> list[Scenario]:
     s0 = tuple(b.start_enu_m)
     r = b.circle_radius_m
     center = (s0[0] - r, s0[1], s0[2])          # the circle starts at the start point
@@ -110,7 +118,7 @@ def scenarios(b: BenchParams, world: SimParams, mass: float, gravity: float) -> 
                          loop_axis="x", recover_height_m=b.loop_recover_height_m)
     loop_start = (s0[0], s0[1], b.loop_start_height_m)
     ref = PaperLoopReference(lp, frames.vec_i_from_enu((s0[0], s0[1], 0.0)))
-    hover = mass * gravity
+    hover = world.vehicle.mass_kg * world.vehicle.gravity_mps2
 
     def loop_target(t):
         rr = ref.at(t)
@@ -233,7 +241,7 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
     return out
 
 
-def controllers(d: Path, bench_file: Path, tracking_file: Path, paper_file: Path) -> dict:
+def controllers(bench_file: Path, tracking_file: Path, paper_file: Path) -> dict:
     def section(node):
         return node_params(bench_file, node)
     lee = LeeSe3(from_params(LeeParams, section("lee_se3"), source=f"{bench_file} [lee_se3]"))
@@ -346,12 +354,9 @@ def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=Non
     bench_file = Path(bench_file or d / "control_bench.yaml")
     tracking_file = Path(tracking_file or d / "controller_tracking_75hz.yaml")
     paper_file = Path(paper_file or d / "controller_flight_75hz.yaml")
-    b = from_params(BenchParams, node_params(bench_file, "quadfly_bench_control"),
-                    source=f"{bench_file} [quadfly_bench_control]")
-    world = config.load_sim_node([d / "paper_vehicle.yaml", d / "sim_flight.yaml"])
-    world = SimParams(**{f.name: getattr(world, f.name) for f in dataclasses.fields(SimParams)})
-    ctrls = controllers(d, bench_file, tracking_file, paper_file)
-    scs = scenarios(b, world, world.vehicle.mass_kg, world.vehicle.gravity_mps2)
+    b, world = load(bench_file, d)
+    ctrls = controllers(bench_file, tracking_file, paper_file)
+    scs = scenarios(b, world)
     if only:
         scs = [s for s in scs if any(o in s.name for o in only)]
     out.mkdir(parents=True, exist_ok=True)

@@ -64,10 +64,15 @@ def _rerun(args) -> int:
     return 0 if (rep.identical or not args.expect_identical) else 1
 
 
+def plot_dir(bag_path: str | Path, out: str | Path | None) -> Path:
+    """Where the figures of a bag go: ``out``, else ``BAG_plots`` next to the bag."""
+    return Path(out) if out else Path(bag_path).with_name(Path(bag_path).name + "_plots")
+
+
 def plot_bag(bag_path: str | Path, out: str | Path | None = None, phases=None, quiet: bool = False) -> dict:
     from . import flight_log, plots
     from .bag_reader import Bag
-    out = Path(out) if out else Path(bag_path).with_name(Path(bag_path).name + "_plots")
+    out = plot_dir(bag_path, out)
     with Bag(bag_path) as bag:
         if not quiet:
             _say(f"reading {bag.path} ({bag.message_count} messages)")
@@ -85,8 +90,7 @@ def plot_bag(bag_path: str | Path, out: str | Path | None = None, phases=None, q
 
 def _plot(args) -> int:
     plot_bag(args.bag, args.out, quiet=args.quiet)
-    print((Path(args.out) if args.out else Path(args.bag).with_name(Path(args.bag).name + "_plots"))
-          .joinpath("summary.md").read_text())
+    print(plot_dir(args.bag, args.out).joinpath("summary.md").read_text())
     return 0
 
 
