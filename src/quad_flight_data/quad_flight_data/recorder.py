@@ -63,7 +63,7 @@ class OfferedQos:
     depth: int
 
 
-def subscription_qos(offered: list[OfferedQos], depth: int) -> tuple[bool, bool]:
+def subscription_qos(offered: list[OfferedQos]) -> tuple[bool, bool]:
     """(reliable, transient_local) of the subscription that matches every publisher and loses least,
     as rosbag2 adapts: reliable only if all publishers are; transient-local only if all are (so that
     latched state recorded before the recorder joined is delivered)."""
@@ -106,7 +106,7 @@ class Recorder:
         except BagError as e:
             self.refused[topic] = str(e)
             return None
-        return subscription_qos(offered, self.params.queue_depth)
+        return subscription_qos(offered)
 
     def on_message(self, topic: str, now_ns: int, data: bytes) -> None:
         self.received += 1
