@@ -210,13 +210,14 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
         saved = [stamp_to_ns(b.decode(t, raw).header.stamp) for t, _, raw in b.messages(["/command_wrench"])]
     published = [stamp_to_ns(m.header.stamp) for m in got_cmd]
     assert saved == sorted(saved)
-    # what survived, against what this witness saw published (from when it joined): exactly the
-    # commands up to the last flush before the kill, none missing, none invented
-    joined = published[0]
-    assert set(ns for ns in saved if ns >= joined) <= set(published)
-    assert set(ns for ns in published if ns <= saved[-1]) <= set(saved)
-    # the loss window in wall time: from the last command that survived to the kill, as this witness
-    # received them (the recorder gets them within ms of it)
+    # what survived, against what this witness saw published: exactly the commands up to the last
+    # flush before the kill, none missing, none invented. Compared from when both were surely
+    # receiving: the recorder subscribes to command_wrench some 0.2 s into the run (discovery; the
+    # mission arms only after it has), and the witness can miss a few while it starts up (the
+    # controller's publisher keeps one message, reliable KEEP_LAST 1). Both seen in clean-clone runs.
+    lo = max(saved[0], sorted(published)[50])
+    assert set(ns for ns in saved if ns >= lo) <= set(published)
+    assert set(ns for ns in published if lo <= ns <= saved[-1]) <= set(saved)
     lost_s = kill_wall - arrival[saved[-1]]
     lost_commands = sum(1 for ns, t in arrival.items() if ns > saved[-1] and t < kill_wall)
     # config/recorder.yaml: flush_period_s 0.2, polled every 0.1 s: at most 0.3 s, plus the recorder's

@@ -66,6 +66,7 @@ class RerunReport:
     only_replayed: int = 0
     requests: int = 0
     requests_unplaced: int = 0
+    outside_window: int = 0            # replayed commands outside the recorded commands' time span
     requests_changed: list[str] = field(default_factory=list)    # a request answered differently
     states_recorded: list[str] = field(default_factory=list)
     states_replayed: list[str] = field(default_factory=list)
@@ -81,6 +82,7 @@ class RerunReport:
         return {"bag": self.bag, "identical": self.identical, "tolerance": self.tolerance,
                 "commands_recorded": self.commands_recorded, "commands_replayed": self.commands_replayed,
                 "only_recorded": self.only_recorded, "only_replayed": self.only_replayed,
+                "outside_window": self.outside_window,
                 "requests": self.requests, "requests_unplaced": self.requests_unplaced,
                 "requests_changed": self.requests_changed,
                 "states_recorded": self.states_recorded, "states_replayed": self.states_replayed,
@@ -269,14 +271,17 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             progress(i / max(1, n))
     for e in timed[ti:]:
         run_timed(*e)
-    if recorded:    # commands from before the recorder had subscribed to command_wrench
-        first_cmd = min(recorded)
-        early = [ns for ns in replayed if ns < first_cmd]
-        for ns in early:
+    if recorded:
+        # Compared over the window the recorder saw commands in: before it, the recorder had not yet
+        # subscribed to command_wrench; after it, the controller had stopped while the sim (stopped
+        # after it) still published a last pose.
+        first_cmd, last_cmd = min(recorded), max(recorded)
+        for ns in [ns for ns in replayed if ns < first_cmd or ns > last_cmd]:
             del replayed[ns]
-        if early:
-            rep.warnings.append(f"{len(early)} replayed commands stamped before the first recorded one "
-                                "(the recorder was not yet subscribed to command_wrench): not compared")
+            rep.outside_window += 1
+        if rep.outside_window:
+            rep.warnings.append(f"{rep.outside_window} replayed commands stamped outside the recorded ones "
+                                "(before the recorder subscribed, or after the controller stopped): not compared")
     rep.commands_replayed = len(replayed)
     # note_state() keeps only changes; the latched flight_state may repeat a state when re-sent
     rep.states_recorded = _dedupe(rep.states_recorded)
