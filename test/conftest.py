@@ -15,3 +15,12 @@ def config_dir() -> pathlib.Path:
 import os  # noqa: E402
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+
+@pytest.fixture(autouse=True)
+def _release_domain_leases():
+    """The ROS domains a test leased (ros_helpers.new_domain_id) go back to the pool when it ends."""
+    yield
+    import ros_helpers
+    while ros_helpers.LEASES:
+        ros_helpers.LEASES.pop().release()

@@ -2,7 +2,6 @@
 probe node in the test process that watches topics and calls services (after waiting for them)."""
 from __future__ import annotations
 
-import itertools
 import math
 import os
 import time
@@ -11,12 +10,18 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-_counter = itertools.count()
+from quad_common.domain import lease
+
+# Leases taken during the current test; conftest releases them when the test ends.
+LEASES: list = []
 
 
 def new_domain_id() -> int:
-    """1..99, different for each test of this run and unlikely to collide with a parallel run."""
-    return 1 + (os.getpid() * 7 + next(_counter) * 13) % 99
+    """A domain id leased for this test alone, host-wide: no other test, in this run or in a parallel
+    one, and no ``quadfly fly`` gets it while the test runs (quad_common.domain)."""
+    lz = lease("test")
+    LEASES.append(lz)
+    return lz.domain
 
 
 def ros_env(domain: int) -> dict[str, str]:

@@ -31,7 +31,7 @@ PY = sys.executable
 
 
 def fly(out: Path, domain: int, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([PY, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet", *extra],
+    return subprocess.Popen([PY, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet", "--domain-id", str(domain), *extra],
                             env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -30,9 +30,8 @@ HOVER_PER_MOTOR_N = 0.422 * 9.81 / 4
 
 
 def fly_hil(tmp_path, monkeypatch, hil, on_flying=None, timeout=120.0):
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(new_domain_id()))
     out = tmp_path / "hil"
-    s = fly.fly(out, SIM, CTRL, MISSION, wall_timeout_s=timeout, progress=False, hil=hil, on_flying=on_flying)
+    s = fly.fly(out, SIM, CTRL, MISSION, domain_id=new_domain_id(), wall_timeout_s=timeout, progress=False, hil=hil, on_flying=on_flying)
     return out, s, json.loads((out / "recording.json").read_text())
 
 

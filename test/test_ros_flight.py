@@ -31,7 +31,7 @@ def fly_process(out, domain, config_dir=CONFIG, *extra):
     return subprocess.Popen([sys.executable, "-m", "quad_bringup.cli", "fly", "--out", str(out), "--quiet",
                              "--sim", str(config_dir / "paper_vehicle.yaml"), "--sim", str(config_dir / "sim_flight.yaml"),
                              "--controller", str(config_dir / "controller_flight_75hz.yaml"),
-                             "--mission", str(config_dir / "mission.yaml"), *extra],
+                             "--mission", str(config_dir / "mission.yaml"), "--domain-id", str(domain), *extra],
                             env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

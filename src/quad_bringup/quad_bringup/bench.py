@@ -58,7 +58,6 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     """Pose-to-command latency through a running controller node (over DDS on this host), and the
     speed of the lockstep mission (`quadfly fly`)."""
     import os
-    import random
     import tempfile
 
 
@@ -68,7 +67,7 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     from .processes import NodeSpec, ProcessGroup
 
     d = config.config_dir()
-    env = fly.ros_env(random.randint(100, 199))
+    env, _lease = fly.ros_env(None, "quadfly bench ros")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     res: dict = {"python": platform.python_version(), "machine": platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:

@@ -126,8 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller "
                     "(default: config/controller_flight_75hz.yaml); repeat for several")
     pf.add_argument("--mission", help="params file with the quadfly_mission section (default config/mission.yaml)")
-    pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: $ROS_DOMAIN_ID, "
-                    "else a random one in 100-199)")
+    pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: a free one "
+                    "of 1-101 leased host-wide; $ROS_DOMAIN_ID is never inherited)")
     pf.add_argument("--timeout", type=float, default=600.0, help="wall-time limit of the mission [s]")
     pf.add_argument("--quiet", action="store_true")
     pf.add_argument("--no-record", action="store_true", help="do not record the flight into DIR/bag")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import socket
 import sys
@@ -24,18 +23,20 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def ros_env(domain_id: int | None) -> dict[str, str]:
-    """The environment for the nodes: a domain of the flight's own, discovery on this host only.
+def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
+    """The environment for the nodes and the lease of their domain: a ROS domain of the flight's own,
+    host-wide (quad_common.domain), and discovery on this host only.
 
-    The simulator impersonates vrpn_mocap; never run it on the domain of a real vehicle."""
+    An inherited ``ROS_DOMAIN_ID`` is ignored (it may be a real flight's): without ``domain_id`` a free
+    domain is leased; an explicit one is refused while another flight on this host holds it. The
+    simulator impersonates vrpn_mocap and must never share a domain with a real vehicle's controller."""
+    from quad_common.domain import lease
+    lz = lease(purpose, domain_id)
     env = dict(os.environ)
-    if domain_id is not None:
-        env["ROS_DOMAIN_ID"] = str(domain_id)
-    elif "ROS_DOMAIN_ID" not in env:
-        env["ROS_DOMAIN_ID"] = str(random.randint(100, 199))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env["ROS_DOMAIN_ID"] = str(lz.domain)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("PYTHONUNBUFFERED", "1")
-    return env
+    return env, lz
 
 
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
@@ -138,7 +139,11 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         raise ConfigError(f"{mission_file}: takeoff_height_m = {mission_p.takeoff_height_m} differs from the "
                           f"controller's supervisor.takeoff_height_m = {ctrl_p.supervisor.takeoff_height_m}")
     lockstep = sim_p.mode == "lockstep" and hil is None
-    env = ros_env(domain_id)
+    inherited = os.environ.get("ROS_DOMAIN_ID")
+    env, domain_lease = ros_env(domain_id)
+    if inherited is not None and domain_id is None and inherited != env["ROS_DOMAIN_ID"]:
+        _say(f"[fly] ROS_DOMAIN_ID={inherited} from the environment ignored: a simulated flight leases a "
+             f"domain of its own (--domain-id to choose one)")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     _say(f"[fly] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
          f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']}  sim {sim_p.mode}, logs in {out / 'logs'}/")
@@ -233,6 +238,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     with open(out / "recording.json", "w") as f:
         json.dump(rec, f)
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    domain_lease.release()
     return s
 
 

@@ -1,0 +1,67 @@
+"""Host-wide ROS domain leases (quad_common.domain): two flights on one host never share a domain."""
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from quad_common import domain
+
+
+@pytest.fixture()
+def lockdir(tmp_path, monkeypatch):
+    monkeypatch.setenv("QUAD_DOMAIN_LOCK_DIR", str(tmp_path / "locks"))
+    return tmp_path / "locks"
+
+
+def _child(code: str, lockdir) -> subprocess.Popen:
+    env_code = f"import os; os.environ['QUAD_DOMAIN_LOCK_DIR'] = {str(lockdir)!r}\n" + textwrap.dedent(code)
+    return subprocess.Popen([sys.executable, "-c", env_code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_a_domain_held_by_another_process_is_refused_with_its_holder_and_freed_when_it_dies(lockdir):
+    other = _child("""
+        from quad_common.domain import lease
+        lz = lease("real flight", 7)
+        print("held", flush=True)
+        input()
+    """, lockdir)
+    try:
+        assert other.stdout.readline().strip() == "held"
+        with pytest.raises(domain.DomainBusy, match=rf"domain 7 .* pid {other.pid} \(real flight\)"):
+            domain.lease("quadfly fly", 7)
+        assert domain.holder(7)["purpose"] == "real flight"
+        # a free choice never lands on it
+        got = [domain.lease("t", pool=range(6, 9)) for _ in range(2)]
+        assert sorted(g.domain for g in got) == [6, 8]
+        with pytest.raises(domain.DomainBusy, match="every ROS domain in 6..8"):
+            domain.lease("t", pool=range(6, 9))
+    finally:
+        other.kill()
+        other.wait()
+    assert domain.holder(7) is None          # the kernel dropped the lock with the process
+    domain.lease("quadfly fly", 7).release()
+
+
+def test_a_domain_leased_by_a_process_is_handed_down_to_its_children_only(lockdir):
+    mine = domain.lease("test", 9)
+    child = _child("""
+        from quad_common.domain import lease
+        lz = lease("quadfly fly", 9)
+        print(lz.domain)
+    """, lockdir)
+    out, err = child.communicate(timeout=30)
+    assert child.returncode == 0, err
+    assert out.strip() == "9"
+    assert domain.holder(9)["pid"] is not None      # still ours after the child left
+    mine.release()
+    assert domain.holder(9) is None
+
+
+def test_released_leases_go_back_to_the_pool(lockdir):
+    a = domain.lease("t", pool=range(3, 4))
+    with pytest.raises(domain.DomainBusy):
+        domain.lease("t2", pool=range(3, 4))
+    a.release()
+    assert domain.lease("t2", pool=range(3, 4)).domain == 3
