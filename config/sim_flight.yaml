@@ -34,22 +34,40 @@ quad_sim:
       twist_angular_frame: body
       seed: 1
     actuator_input: wrench        # wrench: command_wrench -> the vehicle's mixer | mavlink: the PWM stage (HIL)
-    # Emulated onboard PWM stage (actuator_input: mavlink). Its ESC/rotor curve is the vehicle's *true*
-    # one; the bridge has its own calibration (config/bridge.yaml), a little off, as in reality.
+    # Onboard PWM stage (actuator_input: mavlink): the firmware of firmware/pwm_stage on a simulated board.
+    # stage: the firmware's own parameters (ids, signing and baud come from stage_link below);
+    # config/pwm_stage.yaml has the same keys for a real board.
     stage:
-      hold_s: 0.1                 # link loss: keep the last pulses...
-      ramp_end_s: 0.5             # ...then ramp thrust to zero by 0.5 s, then disarm (latched)
+      uart_rxbuf_bytes: 1024
+      rx_bytes_per_step: 256       # bounded work per loop step: no input stream can hold off the failsafe
+      loop_period_s: 0.001
+      pwm_freq_hz: 496.0           # the paper's stage
+      pwm_min_us: 1000             # accepted pulses: [pwm_min_us, pwm_max_us], a frame with any outside is refused
+      pwm_max_us: 2000
+      hold_s: 0.1                  # link loss: keep the last pulses...
+      ramp_end_s: 0.5              # ...then ramp them to pwm_min_us by 0.5 s, then disarm (latched)
       heartbeat_period_s: 1.0
       telemetry_period_s: 0.1
-      actuator_torque_max_nm: [0.5, 0.5, 0.1]
-      actuator_thrust_max_n: 12.42
-      curve:
-        pwm_min_us: 1000.0
-        pwm_max_us: 2000.0
-        deadband_us: [1050.0, 1050.0, 1050.0, 1050.0]
-        coeff_a_n: [2.205, 2.18, 2.23, 2.20]
-        coeff_b_n: [0.85, 0.85, 0.85, 0.85]
-        coeff_c_n: [0.05, 0.05, 0.05, 0.05]
+      sys_status_period_s: 0.5
+      watchdog_timeout_s: 0.1
+      kill_input: false
+      kill_active_low: true
+      battery_divider: 4.0         # e.g. 30 kOhm / 10 kOhm
+      adc_ref_v: 3.3
+      battery_filter_s: 0.5
+    # The simulated board around the firmware.
+    stage_board:
+      ticks_start_us: 1063741824   # 2**30 - 10 s: the firmware's ticks_us wraps 10 s after boot
+      battery_v: 11.1              # constant (the ESC curve below is the vehicle's at this voltage)
+    # The vehicle's *true* ESC/rotor curve (physics); the bridge has its own calibration
+    # (config/bridge.yaml), a little off, as in reality.
+    esc:
+      pwm_min_us: 1000.0
+      pwm_max_us: 2000.0
+      deadband_us: [1050.0, 1050.0, 1050.0, 1050.0]
+      coeff_a_n: [2.205, 2.18, 2.23, 2.20]
+      coeff_b_n: [0.85, 0.85, 0.85, 0.85]
+      coeff_c_n: [0.05, 0.05, 0.05, 0.05]
     stage_link:
       transport: udp
       udp_local: 127.0.0.1:14660

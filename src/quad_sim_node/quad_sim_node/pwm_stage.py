@@ -1,191 +1,194 @@
-"""Emulated onboard PWM stage: what runs on the vehicle between the radio and the four ESCs.
+"""The onboard PWM stage in the simulator: the firmware itself (``firmware/pwm_stage``, the files the
+board runs) behind a CPython hardware layer. One implementation: every HIL flight flies the firmware.
 
-MAVLink in (through ``quad_bridge.mavlink_link``: the link layer a firmware would share), with
-every frame's signature verified before its stream timestamp advances; unsigned, replayed and
-forged frames rejected and counted. Decodes
+The layer gives the firmware what the board would: ``machine`` (fake_machine.FakeBoard: PWM, UART,
+WDT, Pin, ADC) and a ticks_us clock driven by the simulator's time, started near the 2**30 µs
+wraparound (``stage_board.ticks_start_us``) so that flights cross it. The radio is the PC's transport
+(UDP or a serial pty, quad_bridge.mavlink_link); what arrives goes into the fake UART's bounded
+receive buffer, as bytes into the RP2040's UART FIFO, and what the firmware writes goes out.
+The firmware outputs pulses; the vehicle's true ESC curves (esc.py) turn them into thrust: physics
+stays in the simulator, logic in the firmware.
 
-* RC_CHANNELS_OVERRIDE channels 1-4: pulse widths [µs] for motors 1-4;
-* SET_ACTUATOR_CONTROL_TARGET group 0: normalised roll, pitch, yaw (FRD) and throttle, mixed
-  onboard with the vehicle's own geometry;
-* COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, answered with COMMAND_ACK.
-
-Pulses become thrust through the vehicle's *true* ESC/rotor curve (its own params, which may
-differ from the bridge's calibration, as in reality). Own link-loss failsafe, on the age of the
-last pulse frame: up to ``hold_s`` keep the last pulses; then ramp each motor's thrust linearly to
-zero by ``ramp_end_s``; then minimum pulses and a latched disarm. Re-arming needs an ARM command,
-and the motors start again only on a pulse frame received after it (a fresh stream).
-Sends HEARTBEAT (armed flag, state) and SERVO_OUTPUT_RAW (the pulses it outputs) back.
+A firmware exception is a board reset: the PWM pins go quiet (no pulses, no thrust) until the
+watchdog's timeout has passed, then the firmware boots again, disarmed.
 """
 from __future__ import annotations
 
-import math
+import dataclasses
+import os
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
-from quad_common.config import Validated, param
+from quad_common.config import ConfigError, Validated, param
 
-Vec3 = tuple[float, float, float]
+from . import fake_machine
+
+
+def firmware_dir() -> Path:
+    """``$QUAD_SOSM_FIRMWARE``, else ``firmware/pwm_stage`` of the source tree this runs from, else the
+    copy installed with the package (share/quad_sim_node/firmware/pwm_stage)."""
+    env = os.environ.get("QUAD_SOSM_FIRMWARE")
+    candidates = [Path(env)] if env else []
+    candidates += [p / "firmware" / "pwm_stage" for p in Path(__file__).resolve().parents]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory("quad_sim_node")) / "firmware" / "pwm_stage")
+    except Exception:   # not a colcon install (LookupError), or no ament index at all
+        pass
+    for c in candidates:
+        if (c / "stage_core.py").is_file():
+            return c
+    raise ImportError("cannot find the stage firmware (firmware/pwm_stage); set QUAD_SOSM_FIRMWARE=/path/to/it")
+
+
+FIRMWARE_DIR = firmware_dir()
+if str(FIRMWARE_DIR) not in sys.path:
+    sys.path.append(str(FIRMWARE_DIR))      # the firmware imports its modules by name, as on the board
+import stage_board  # noqa: E402
+import stage_config  # noqa: E402
+import stage_core  # noqa: E402
+import stage_pins  # noqa: E402
+
+_KINDS = {"int": int, "float": float, "bool": bool}
+
+
+def _validate_with_firmware(self) -> None:
+    """Cross-field rules: the firmware's own check, so that both sides refuse the same files."""
+    try:
+        stage_config.check(dataclasses.asdict(self), skip=self._skip)
+    except ValueError as e:
+        raise ConfigError(f"{type(self).__name__}: {e}") from None
+
+
+def _params_class(name: str, skip: tuple[str, ...], doc: str):
+    fields = [(n, _KINDS[kind], param(text, unit, lo=lo, hi=hi))
+              for n, kind, lo, hi, unit, text in stage_config.SPEC if n not in skip]
+    cls = dataclasses.make_dataclass(name, fields, bases=(Validated,), frozen=True,
+                                     namespace={"_validate": _validate_with_firmware, "_skip": skip,
+                                                "__doc__": doc, "__module__": __name__})
+    return cls
+
+
+StageParams = _params_class(
+    "StageParams", stage_config.LINK_KEYS,
+    "The firmware's parameters in the simulator (section ``stage``); ids, signing and baud come from "
+    "``stage_link``. Built from the firmware's own table (stage_config.SPEC).")
+BoardStageParams = _params_class(
+    "BoardStageParams", (),
+    "The firmware's parameters for a real board (config/pwm_stage.yaml, section ``pwm_stage``), which "
+    "`quadfly firmware install` writes to the board as stage_config.json.")
 
 
 @dataclass(frozen=True)
-class EscCurveParams(Validated):
-    """The vehicle's real pulse -> thrust curve: f = c + b x + a x², x = (u - u_db)/(u_max - u_db)."""
+class StageBoardParams(Validated):
+    """The simulated board around the firmware."""
 
-    pwm_min_us: float = param("pulse at or below which the motors stop", "µs", lo=500.0, hi=2500.0)
-    pwm_max_us: float = param("pulse of full thrust", "µs", lo=500.0, hi=2500.0)
-    deadband_us: tuple[float, ...] = param("per motor: pulse at which thrust starts", "µs")
-    coeff_a_n: tuple[float, ...] = param("per motor: a", "N")
-    coeff_b_n: tuple[float, ...] = param("per motor: b", "N")
-    coeff_c_n: tuple[float, ...] = param("per motor: c", "N", lo=0.0)
-
-    def _validate(self) -> None:
-        if self.pwm_min_us >= self.pwm_max_us:
-            self._fail("pwm_min_us", "must be below pwm_max_us")
-        for n in ("deadband_us", "coeff_a_n", "coeff_b_n", "coeff_c_n"):
-            if len(getattr(self, n)) != 4:
-                self._fail(n, "must have 4 values")
-
-    def thrust(self, i: int, pulse_us: float) -> float:
-        u_db = self.deadband_us[i]
-        if pulse_us <= max(u_db, self.pwm_min_us):
-            return 0.0
-        x = (min(pulse_us, self.pwm_max_us) - u_db) / (self.pwm_max_us - u_db)
-        return self.coeff_c_n[i] + self.coeff_b_n[i] * x + self.coeff_a_n[i] * x * x
+    ticks_start_us: int = param("ticks_us() at boot (the clock wraps at 2**30 µs: start near it to cross a "
+                                "wraparound in flight)", "µs", lo=0, hi=fake_machine.TICKS_MAX)
+    battery_v: float = param("battery voltage at the divider (constant in the simulator)", "V", lo=0.0, hi=60.0)
 
 
-@dataclass(frozen=True)
-class StageParams(Validated):
-    curve: EscCurveParams
-    hold_s: float = param("link loss: keep the last pulses this long", "s", lo=0.0, hi=5.0)
-    ramp_end_s: float = param("link loss: thrust ramps to zero by this age, then disarm (latched)", "s",
-                              lo=0.0, lo_open=True, hi=10.0)
-    heartbeat_period_s: float = param("HEARTBEAT period", "s", lo=0.1, hi=10.0)
-    telemetry_period_s: float = param("SERVO_OUTPUT_RAW period", "s", lo=0.01, hi=10.0)
-    actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) of ±1", "N·m", lo=0.0, lo_open=True)
-    actuator_thrust_max_n: float = param("actuator_controls: collective thrust of 1", "N", lo=0.0, lo_open=True)
-
-    def _validate(self) -> None:
-        if self.ramp_end_s <= self.hold_s:
-            self._fail("ramp_end_s", f"must be after hold_s = {self.hold_s}")
+def firmware_config(stage, link) -> dict:
+    """The firmware's config dict: the ``stage`` section plus ids, signing and baud from ``link``
+    (a quad_bridge LinkParams: this side's ids, and the bridge's as its target)."""
+    cfg = dataclasses.asdict(stage)
+    cfg.update(system_id=link.system_id, component_id=link.component_id, gcs_system_id=link.target_system,
+               gcs_component_id=link.target_component, link_id=link.link_id, require_signed=link.require_signed,
+               baud=link.baud)
+    return cfg
 
 
-@dataclass
-class StageCounters:
-    pulse_frames: int = 0
-    control_frames: int = 0
-    bad_pulses: int = 0
-    arm_commands: int = 0
-    disarm_commands: int = 0
-    failsafe_disarms: int = 0
+class EmulatedStage:
+    """The firmware on a fake board, its UART on a real transport, its clock the caller's time."""
 
+    def __init__(self, cfg: dict, board: StageBoardParams, transport, key: bytes | None):
+        self.cfg = cfg
+        self.board_params = board
+        self.transport = transport
+        self.key = key
+        self.resets = 0
+        self._t0_s: float | None = None
+        self._dead_until_s: float | None = None
+        self._boot(0.0)
 
-class PwmStage:
-    """``endpoint``: a quad_bridge.mavlink_link.Endpoint (require_signed on the vehicle side);
-    ``mixer``: callable (thrust, torque_flu) -> 4 motor thrusts, the vehicle's onboard mixer."""
+    def _boot(self, now_s: float) -> None:
+        self.board = fake_machine.FakeBoard()
+        p = self.board_params
+        fw_cfg = stage_config.check(self.cfg)
+        self.board.adc_u16[stage_pins.BATTERY_ADC] = min(
+            65535, int(round(p.battery_v / fw_cfg["battery_divider"] / fw_cfg["adc_ref_v"] * 65535)))
+        self.clock = fake_machine.Clock(p.ticks_start_us)
+        self._boot_s = now_s
+        try:
+            self.fw = stage_board.build(self.board, self.clock, self.cfg, self.key)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
 
-    def __init__(self, params: StageParams, endpoint, mixer, mavlink):
-        self.params = params
-        self.ep = endpoint
-        self.mix = mixer
-        self.mav = mavlink
-        self.counters = StageCounters()
-        self.armed = False
-        self.latched_failsafe = False
-        self._fresh_after_arm = False
-        self.pulses_us = [params.curve.pwm_min_us] * 4
-        self._last_thrust = [0.0] * 4
-        self._direct_thrust: list[float] | None = None
-        self.last_rx_s = -math.inf
-        self._next_hb = -math.inf
-        self._next_tel = -math.inf
-        self.state = "DISARMED"          # DISARMED | ACTIVE | HOLD | RAMP | FAILSAFE
+    # --- what the simulator and the diagnostics read -------------------------------------------
+    @property
+    def state(self) -> str:
+        return "RESET" if self._dead_until_s is not None else self.fw.state
 
-    def _ack(self, cmd: int, ok: bool, now_s: float) -> None:
-        res = self.mav.MAV_RESULT_ACCEPTED if ok else self.mav.MAV_RESULT_DENIED
-        self.ep.send(self.mav.MAVLink_command_ack_message(cmd, res), now_s)
+    @property
+    def armed(self) -> bool:
+        return self._dead_until_s is None and self.fw.armed
 
-    def _handle(self, m, now_s: float) -> None:
-        t = m.get_type()
-        p = self.params
-        if t == "COMMAND_LONG" and m.command == 400:
-            if m.param1 >= 0.5:
-                self.counters.arm_commands += 1
-                self.armed, self.latched_failsafe, self._fresh_after_arm = True, False, False
-                self.state = "ARMED"
-            else:
-                self.counters.disarm_commands += 1
-                self._disarm()
-            self._ack(400, True, now_s)
-        elif t == "RC_CHANNELS_OVERRIDE":
-            ch = [m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan4_raw]
-            if not all(p.curve.pwm_min_us - 1 <= c <= p.curve.pwm_max_us + 1 for c in ch):
-                self.counters.bad_pulses += 1
-                return
-            self.counters.pulse_frames += 1
-            self._accept_stream(now_s)
-            if self.armed:
-                self.pulses_us = [float(c) for c in ch]
-                self._direct_thrust = None
-        elif t == "SET_ACTUATOR_CONTROL_TARGET" and m.group_mlx == 0:
-            c = list(m.controls[:4])
-            if not all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in c) or c[3] < 0.0:
-                self.counters.bad_pulses += 1
-                return
-            self.counters.control_frames += 1
-            self._accept_stream(now_s)
-            if self.armed:
-                tm = p.actuator_torque_max_nm
-                torque_flu = (c[0] * tm[0], -c[1] * tm[1], -c[2] * tm[2])
-                self._direct_thrust = list(self.mix(c[3] * p.actuator_thrust_max_n, torque_flu))
+    @property
+    def counters(self) -> dict:
+        return self.fw.counters
 
-    def _accept_stream(self, now_s: float) -> None:
-        self.last_rx_s = now_s
-        if self.armed:
-            self._fresh_after_arm = True
+    @property
+    def rejected(self) -> dict:
+        r = self.fw.rejected_counts()
+        if self.board.uart.overrun_bytes:
+            r["uart_overrun_bytes"] = self.board.uart.overrun_bytes
+        return r
 
-    def _disarm(self) -> None:
-        self.armed = False
-        self.pulses_us = [self.params.curve.pwm_min_us] * 4
-        self._direct_thrust = None
-        self.state = "DISARMED"
+    @property
+    def pulses_us(self) -> list[float]:
+        """What the four ESC pins carry [µs]; 0 while the board is in reset."""
+        if self._dead_until_s is not None:
+            return [0.0] * 4
+        return [self.board.pwms[p].duty_ns() / 1000.0 for p in stage_pins.ESC]
 
+    # --- the loop --------------------------------------------------------------------------------
     def step(self, now_s: float) -> list[float]:
-        """Handle what has arrived, apply the failsafe, and return the four motor thrusts [N]."""
-        for m in self.ep.receive():
-            self._handle(m, now_s)
-        p = self.params
-        age = now_s - self.last_rx_s
-        if not self.armed or not self._fresh_after_arm:
-            thrust = [0.0] * 4
-            if self.armed:
-                self.state = "ARMED"
-        elif age <= p.hold_s:
-            thrust = (list(self._direct_thrust) if self._direct_thrust is not None else
-                      [p.curve.thrust(i, u) for i, u in enumerate(self.pulses_us)])
-            self._last_thrust = thrust
-            self.state = "ACTIVE" if age <= 0.05 else "HOLD"
-        elif age <= p.ramp_end_s:
-            k = (p.ramp_end_s - age) / (p.ramp_end_s - p.hold_s)
-            thrust = [f * k for f in self._last_thrust]
-            self.state = "RAMP"
-        else:
-            self.counters.failsafe_disarms += 1
-            self._disarm()
-            self.latched_failsafe = True
-            self.state = "FAILSAFE"
-            thrust = [0.0] * 4
-        self._periodic(now_s)
-        return thrust
+        """Bytes in, one firmware step at ``now_s``, bytes out; the four pulses [µs]."""
+        if self._t0_s is None:
+            self._t0_s = now_s
+        if self._dead_until_s is not None:
+            if now_s < self._dead_until_s:
+                self.transport.read(self.cfg["uart_rxbuf_bytes"])      # the radio talks to a board in reset
+                return self.pulses_us
+            self._dead_until_s = None
+            self._boot(now_s)
+        self.clock.set_us(self.board_params.ticks_start_us + int(round((now_s - self._boot_s) * 1e6)))
+        uart = self.board.uart
+        room = uart.rxbuf - uart.any()
+        if room > 0:
+            data = self.transport.read(room)
+            if data:
+                uart.inject(data)
+        try:
+            self.fw.step()
+        except Exception:
+            self.resets += 1
+            self._dead_until_s = now_s + self.cfg["watchdog_timeout_s"]
+            return self.pulses_us
+        for frame in uart.take_tx():
+            self.transport.write(frame)
+        return self.pulses_us
 
-    def _periodic(self, now_s: float) -> None:
-        mav = self.mav
-        if now_s >= self._next_hb:
-            self._next_hb = now_s + self.params.heartbeat_period_s
-            mode = mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-            status = mav.MAV_STATE_CRITICAL if self.latched_failsafe else (
-                mav.MAV_STATE_ACTIVE if self.armed else mav.MAV_STATE_STANDBY)
-            self.ep.send(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_GENERIC, mode, 0,
-                                                       status, 3), now_s)
-        if now_s >= self._next_tel:
-            self._next_tel = now_s + self.params.telemetry_period_s
-            u = [int(round(x)) for x in self.pulses_us]
-            self.ep.send(mav.MAVLink_servo_output_raw_message(int(now_s * 1e6) & 0xFFFFFFFF, 0, *u, 0, 0, 0, 0), now_s)
+
+def open_stage(stage, board: StageBoardParams, link) -> EmulatedStage:
+    """The emulated stage on the link described by ``link`` (transport, key file, ids)."""
+    from quad_bridge.mavlink_link import open_transport, read_key_file
+    key = read_key_file(link.key_file) if link.key_file else None
+    tr = open_transport(link.transport, udp_local=link.udp_local, udp_remote=link.udp_remote,
+                        serial_device=link.serial_device, baud=link.baud)
+    return EmulatedStage(firmware_config(stage, link), board, tr, key)
+
+
+__all__ = ["StageParams", "BoardStageParams", "StageBoardParams", "EmulatedStage", "firmware_config", "open_stage",
+           "FIRMWARE_DIR", "stage_core"]

@@ -38,7 +38,7 @@ from quad_common.config import param_names
 from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, run_node, set_stamp
 
 from .disturbances import Disturbances
-from .pwm_stage import PwmStage
+from .pwm_stage import open_stage
 from .simulator import SimNodeParams, Simulator
 
 # Commands are subscribed with room for 10: lockstep matches each pose's command and must not lose one.
@@ -74,10 +74,7 @@ class SimNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.stage = None
         if p.actuator_input == "mavlink":
-            from quad_bridge.bridge_node import open_endpoint
-            from quad_bridge.mavlink_link import mavlink
-            self.stage = PwmStage(p.stage, open_endpoint(p.stage_link), self.sim.motors.wrench_to_motor_commands,
-                                  mavlink)
+            self.stage = open_stage(p.stage, p.stage_board, p.stage_link)   # the firmware, on a fake board
             self.pub_stage = self.create_publisher(Float64MultiArray, "~/stage_pulses", 10)
         # Lockstep: simulated time is ROS time (published on /clock). Realtime: simulated t = 0 is ROS time
         # now, taken together with the wall clock that paces the simulation (stamps = capture times).
@@ -190,10 +187,12 @@ class SimNode(Node):
     def _realtime_step(self) -> None:
         target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
         if self.stage is not None:
-            self.sim.set_motor_commands(self.stage.step(self.sim.t_s))
-            if self.stage.counters.pulse_frames != self._stage_frames:
-                self._stage_frames = self.stage.counters.pulse_frames
-                self.pub_stage.publish(Float64MultiArray(data=list(self.stage.pulses_us)))
+            esc = self.params.value.esc
+            pulses = self.stage.step(self.sim.t_s)
+            self.sim.set_motor_commands([esc.thrust(i, u) for i, u in enumerate(pulses)])
+            if self.stage.counters["pulse_frames"] != self._stage_frames:
+                self._stage_frames = self.stage.counters["pulse_frames"]
+                self.pub_stage.publish(Float64MultiArray(data=pulses))
         samples = self.sim.advance_to(target)
         self.publish_truth()
         self.publish_samples(samples)
@@ -206,12 +205,12 @@ class SimNode(Node):
               "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
               "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground)}
         if self.stage is not None:
-            g, ls = self.stage, self.stage.ep.stats
+            g, c = self.stage, self.stage.counters
             kv.update({"stage_state": g.state, "stage_armed": str(g.armed), "stage_pulses_us": str(g.pulses_us),
-                       "stage_frames_received": str(ls.frames_received), "stage_lost": str(ls.lost),
-                       "stage_failsafe_disarms": str(g.counters.failsafe_disarms),
-                       "stage_bad_pulses": str(g.counters.bad_pulses)})
-            for r, n in ls.rejected.items():
+                       "stage_frames_received": str(c["frames"]), "stage_lost": str(c["lost"]),
+                       "stage_failsafe_disarms": str(c["failsafe_disarms"]),
+                       "stage_rearm_acknowledged": str(c["rearm_acknowledged"]), "stage_resets": str(g.resets)})
+            for r, n in g.rejected.items():
                 kv[f"stage_rejected_{r}"] = str(n)
         stamp = DiagnosticArray().header.stamp
         set_stamp(stamp, self._epoch + s.t_s)

@@ -19,7 +19,8 @@ from .disturbances import DisturbanceParams, Disturbances
 from .mocap import MocapParams, MocapSample, MocapSensor
 from .motors import MotorParams, MotorSet
 from .rigid_body import PlantState, RigidBodyPlant
-from .pwm_stage import StageParams
+from .esc import EscCurveParams
+from .pwm_stage import StageBoardParams, StageParams
 from .vehicle import PlantParams, VehicleParams
 
 from quad_bridge.bridge import LinkParams  # noqa: E402  (the link layer is shared, the physics is not)
@@ -139,6 +140,8 @@ class SimNodeParams(SimParams):
                                 "emulated onboard PWM stage receives the bridge's MAVLink (realtime only)",
                                 choices=("wrench", "mavlink"))
     stage: StageParams
+    stage_board: StageBoardParams
+    esc: EscCurveParams
     stage_link: LinkParams
 
     def _validate(self) -> None:
