@@ -26,6 +26,12 @@ quad_bridge:
       coeff_a_n: [2.18, 2.18, 2.18, 2.18]
       coeff_b_n: [0.85, 0.85, 0.85, 0.85]
       coeff_c_n: [0.05, 0.05, 0.05, 0.05]
+      # The curve above was measured at 11.1 V; at equal pulse thrust goes as (V/11.1)^k with the battery
+      # voltage the stage reports (SYS_STATUS), clamped to [9.0, 12.8] V (3S LiPo).
+      voltage_ref_v: 11.1
+      voltage_exponent: 2.0
+      voltage_min_v: 9.0
+      voltage_max_v: 12.8
     link:
       transport: udp              # udp | serial (an XBee or any radio: serial_device + baud)
       udp_local: 127.0.0.1:14650

@@ -16,8 +16,7 @@ from quad_bridge.mavlink_link import (Endpoint, KeyFileError, SignatureVerifier,
 from quad_bridge.mixer import Mixer
 from quad_bridge.shaper import Direction, ShapeParams
 from quad_bridge.thrust_map import ThrustMap
-from quad_sim_node.motors import MotorSet
-from quad_sim_node.pwm_stage import PwmStage
+from quad_sim_node.pwm_stage import EmulatedStage, firmware_config
 
 BP = config.load_bridge([CONFIG / "bridge.yaml"])
 KEY = bytes(range(32))
@@ -94,12 +93,25 @@ def signed_frame(key, ts, link_id=1, sysid=255):
     return bytes(mavlink.MAVLink_rc_channels_override_message(1, 1, 1500, 1500, 1500, 1500, 0, 0, 0, 0).pack(mav))
 
 
-def test_frame_sizes_of_both_encodings():
-    mav = mavlink.MAVLink(None, 255, 190)
-    assert len(mavlink.MAVLink_rc_channels_override_message(1, 1, 1500, 1500, 1500, 1500, 0, 0, 0, 0).pack(mav)) == 30
-    assert len(mavlink.MAVLink_set_actuator_control_target_message(1, 0, 0, 0, [0.1, 0.2, 0.3, 0.5] + [0] * 4)
-               .pack(mav)) == 36
-    assert len(signed_frame(KEY, mavlink_time_10us())) == 43
+@pytest.mark.parametrize("encoding, unsigned, signed", [("pwm", 30, 43), ("actuator_controls", 55, 68)])
+def test_frame_sizes_of_both_encodings_as_the_bridge_sends_them(encoding, unsigned, signed):
+    """Measured on the bytes that leave the bridge (targets set), against the payload layouts of
+    common.xml by hand: RC_CHANNELS_OVERRIDE 8 x uint16 + 2 targets = 18 B (channels 9-18 are zero and
+    truncated); SET_ACTUATOR_CONTROL_TARGET uint64 + 8 floats + group + 2 targets = 43 B, the targets
+    last, so nothing is truncated; + 12 B header and CRC; + 13 B signature."""
+    for key, size in ((None, unsigned), (KEY, signed)):
+        from quad_bridge.mavlink_link import UdpTransport
+        rx = UdpTransport(("127.0.0.1", 0), None)
+        ep = Endpoint(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", rx.local_port)), 255, 190, key, 1, False)
+        b = Bridge(dataclasses.replace(BP, encoding=encoding), ep)
+        b.on_flight_state("ARMED", 0.0)
+        assert b.on_command(4.14, (0.01, -0.02, 0.001), 0.0, 0.0)
+        name = "RC_CHANNELS_OVERRIDE" if encoding == "pwm" else "SET_ACTUATOR_CONTROL_TARGET"
+        assert ep.stats.frame_bytes[name] == size
+        time.sleep(0.02)
+        assert len([d for d in [rx.read(65536)] if d]) == 1
+        ep.transport.close()
+        rx.close()
 
 
 def test_verifier_accepts_good_rejects_unsigned_replayed_and_forged():
@@ -185,11 +197,11 @@ def test_arm_is_retried_until_acknowledged():
     assert not b.awaiting_ack and b.counters.acks == 1
 
 
-# --- the onboard stage -----------------------------------------------------------------------------
+# --- the onboard stage: the firmware behind its hardware layer, over the real UDP pair --------------
 def make_stage(pair):
     sp = sim_params()
-    ms = MotorSet(sp.motors)
-    return PwmStage(sp.stage, pair.vehicle_ep, ms.wrench_to_motor_commands, mavlink), sp.stage
+    link = dataclasses.replace(sp.stage_link, require_signed=True)
+    return EmulatedStage(firmware_config(sp.stage, link), sp.stage_board, pair.tv, KEY), sp.stage
 
 
 def test_stage_failsafe_hold_ramp_disarm_latched_and_rearm_needs_a_fresh_stream():
@@ -202,25 +214,25 @@ def test_stage_failsafe_hold_ramp_disarm_latched_and_rearm_needs_a_fresh_stream(
     st.step(t0)
     b.on_command(4.14, (0.0, 0.0, 0.0), t0, t0)
     time.sleep(0.05)
-    f0 = st.step(t0)
-    assert st.armed and all(0.9 < f < 1.2 for f in f0)          # ~m g / 4 each through the true curve
-    # No more frames: hold, ramp, disarm, at the configured ages.
-    assert st.step(t0 + sp.hold_s - 0.01) == f0
+    u0 = st.step(t0)
+    assert st.armed and all(1400 < u < 1650 for u in u0)          # ~m g / 4 each through the map
+    # No more frames: hold, ramp, disarm, at the configured ages (the stage's clock: these arguments).
+    assert st.step(t0 + sp.hold_s - 0.01) == u0
     mid = st.step(t0 + 0.5 * (sp.hold_s + sp.ramp_end_s))
-    assert all(m == pytest.approx(f / 2, rel=1e-5) for m, f in zip(mid, f0))   # epoch-time rounding
-    assert st.step(t0 + sp.ramp_end_s + 0.01) == [0.0] * 4
-    assert not st.armed and st.latched_failsafe and st.pulses_us == [1000.0] * 4
+    assert mid == pytest.approx([1000 + (u - 1000) / 2 for u in u0], abs=0.01)   # halfway down the ramp
+    assert st.step(t0 + sp.ramp_end_s + 0.01) == [1000.0] * 4
+    assert not st.armed and st.state == "FAILSAFE" and st.counters["failsafe_disarms"] == 1
     # A late frame does not restart the motors: latched until an ARM command and a fresh stream.
     b.on_command(4.14, (0.0, 0.0, 0.0), t0 + 0.6, t0 + 0.6)
     time.sleep(0.05)
-    assert st.step(t0 + 0.61) == [0.0] * 4
+    assert st.step(t0 + 0.61) == [1000.0] * 4
     b.armed = False
     b.on_flight_state("ARMED", t0 + 0.7)
     time.sleep(0.05)
-    assert st.step(t0 + 0.7) == [0.0] * 4 and st.armed      # armed, waiting for a fresh stream
+    assert st.step(t0 + 0.7) == [1000.0] * 4 and st.armed      # armed, waiting for a fresh stream
     b.on_command(4.14, (0.0, 0.0, 0.0), t0 + 0.72, t0 + 0.72)
     time.sleep(0.05)
-    assert all(f > 0.9 for f in st.step(t0 + 0.73))
+    assert st.step(t0 + 0.73) == u0
 
 
 def test_stage_rejects_unsigned_and_forged_frames():
@@ -235,7 +247,7 @@ def test_stage_rejects_unsigned_and_forged_frames():
     time.sleep(0.05)
     st.step(time.time())
     assert not st.armed
-    assert p.vehicle_ep.stats.rejected == {"unsigned": 1, "bad_signature": 1}
+    assert st.rejected == {"unsigned": 1, "bad_signature": 1}
 
 
 def test_random_bytes_never_crash_either_end():
@@ -261,7 +273,7 @@ def test_random_bytes_never_crash_either_end():
     st.step(t)
     p.bridge.tick(t)
     assert not st.armed
-    assert sum(p.vehicle_ep.stats.rejected.values()) > 0
+    assert sum(st.rejected.values()) > 0
 
 
 # --- the shaper --------------------------------------------------------------------------------------
@@ -298,7 +310,9 @@ def test_plus_frame_mixer_by_hand():
     assert f[2] - f[0] == pytest.approx(0.02 / a)                            # pitch up: back pushes more
 
 
-def test_actuator_controls_encoding_reaches_the_stage_mixed_onboard():
+def test_actuator_controls_frames_are_refused_by_the_stage_firmware():
+    """The stage firmware mixes nothing onboard: SET_ACTUATOR_CONTROL_TARGET is for PX4 <= 1.13
+    offboard (docs/vehicle-link.md). Counted as unsupported; the motors never start."""
     p = Pair(dataclasses.replace(BP, encoding="actuator_controls"))
     st, sp = make_stage(p)
     b = p.bridge
@@ -306,11 +320,8 @@ def test_actuator_controls_encoding_reaches_the_stage_mixed_onboard():
     b.on_flight_state("ARMED", t)
     time.sleep(0.05)
     st.step(t)
-    wrench = (5.0, (0.05, -0.04, 0.01))
-    assert b.on_command(wrench[0], wrench[1], t, t)
+    assert st.armed
+    assert b.on_command(5.0, (0.05, -0.04, 0.01), t, t)
     time.sleep(0.05)
-    f = st.step(t)
-    expect = MotorSet(sim_params().motors).wrench_to_motor_commands(*wrench)
-    # The controls travel as float32 and normalised: equal to ~1e-6 N.
-    np.testing.assert_allclose(f, expect, atol=1e-5)
-    assert st.counters.control_frames == 1
+    assert st.step(t) == [1000.0] * 4 and st.state == "ARMED"
+    assert st.rejected == {"unsupported": 1}

@@ -7,7 +7,11 @@ Rules (DESIGN §5):
   link-loss failsafe takes over;
 * DISARMED or EMERGENCY from the controller: minimum pulses at once, then a DISARM command;
   ARMED: an ARM command. Both as COMMAND_LONG, retried until COMMAND_ACK;
-* HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age.
+* HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age, armed flag and state;
+* only frames from the vehicle (``link.target_system``/``target_component``) are taken; a COMMAND_ACK
+  must be addressed to this side; others are counted as ``wrong_source`` / ``wrong_target``;
+* the vehicle's SYS_STATUS gives ``battery_voltage_v`` [V] (None until received), which scales the
+  thrust map (``ThrustMap.voltage_factor``: thrust ∝ (V/V_ref)^k at equal pulse).
 """
 from __future__ import annotations
 
@@ -23,6 +27,9 @@ from .thrust_map import ThrustMap, ThrustMapParams
 Vec3 = tuple[float, float, float]
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 ARMED_STATES = ("ARMED", "TAKING_OFF", "FLYING", "LANDING")
+# The stage's HEARTBEAT custom_mode: index into its states (firmware/pwm_stage/stage_core.py STATES).
+STAGE_STATES = ("DISARMED", "ARMED", "ACTIVE", "RAMP", "FAILSAFE", "KILLED")
+UINT16_UNKNOWN = 65535
 
 
 @dataclass(frozen=True)
@@ -83,6 +90,9 @@ class Bridge:
         self.flight_state = "DISARMED"
         self.armed = False                      # what we have asked the stage for
         self.stage_armed: bool | None = None    # what its heartbeat says
+        self.stage_state: str | None = None     # its failsafe state, from the heartbeat's custom_mode
+        self.battery_voltage_v: float | None = None   # from its SYS_STATUS
+        self.stage_errors: dict[str, int] = {}  # its SYS_STATUS error counters
         self.last_pulses_us: tuple[float, ...] = (params.thrust_map.pwm_min_us,) * 4
         self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
         self._next_heartbeat = -math.inf
@@ -128,7 +138,8 @@ class Bridge:
         if self.params.encoding == "pwm":
             mix = self.mixer.mix(thrust_n, torque_flu)
             c.saturated += mix.saturated
-            pulses = [self.map.pulse_for(i, f) for i, f in enumerate(mix.thrust_n)]
+            k = self.map.voltage_factor(self.battery_voltage_v)
+            pulses = [self.map.pulse_for(i, f / k) for i, f in enumerate(mix.thrust_n)]
             ok = self._send_pulses(pulses, now_s)
         else:
             ok = self._send_controls(thrust_n, torque_flu, now_s)
@@ -177,14 +188,26 @@ class Bridge:
 
     # --- periodic -----------------------------------------------------------------------------------
     def tick(self, now_s: float) -> None:
+        lp = self.params.link
         for m in self.ep.receive():
             t = m.get_type()
+            if (m.get_srcSystem(), m.get_srcComponent()) != (lp.target_system, lp.target_component):
+                self.ep.stats.reject("wrong_source")
+                continue
             self.messages_in[t] = self.messages_in.get(t, 0) + 1
             if t == "HEARTBEAT":
                 self.ep.stats.last_heartbeat_s = now_s
                 self.stage_armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.stage_state = STAGE_STATES[m.custom_mode] if m.custom_mode < len(STAGE_STATES) else None
+            elif t == "SYS_STATUS":
+                self.battery_voltage_v = None if m.voltage_battery == UINT16_UNKNOWN else m.voltage_battery / 1000.0
+                self.stage_errors = {"comm": m.errors_comm, "target_or_source": m.errors_count1,
+                                     "signing": m.errors_count2, "framing": m.errors_count3,
+                                     "content": m.errors_count4, "drop_rate_pct": m.drop_rate_comm / 100.0}
             elif t == "COMMAND_ACK" and m.command == MAV_CMD_COMPONENT_ARM_DISARM and self._pending_cmd:
-                if m.result == mavlink.MAV_RESULT_ACCEPTED:
+                if m.target_system not in (0, lp.system_id) or m.target_component not in (0, lp.component_id):
+                    self.ep.stats.reject("wrong_target")
+                elif m.result == mavlink.MAV_RESULT_ACCEPTED:
                     self.counters.acks += 1
                     self._pending_cmd = None
         self._retry(now_s)

@@ -23,6 +23,9 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 IFLAG_SIGNED = 0x01
 SIGNATURE_LEN = 13
+# At most this much is read per receive: more than a second of a 57 600-baud radio, and a bound on the
+# work of one call under a flood (a socket that is never empty must not stall the caller).
+MAX_READ_BYTES = 8192
 
 
 class KeyFileError(ValueError):
@@ -30,7 +33,8 @@ class KeyFileError(ValueError):
 
 
 def read_key_file(path: str | Path) -> bytes:
-    """A 32-byte signing key: 64 hex characters or 32 raw bytes. Refuses a file others can read."""
+    """A 32-byte signing key: a file of 64 hex characters (and a newline), as ``write_key_file`` makes it,
+    or of 32 raw bytes. Refuses a file others can read."""
     path = Path(path)
     try:
         st = path.stat()
@@ -51,11 +55,17 @@ def read_key_file(path: str | Path) -> bytes:
     raise KeyFileError(f"{path}: a signing key is 32 bytes (or 64 hex characters), found {len(raw)} bytes")
 
 
-def write_key_file(path: str | Path, key: bytes | None = None) -> bytes:
-    """Create a key file (mode 600) with a new random key, or ``key``."""
+def write_key_file(path: str | Path, key: bytes | None = None, force: bool = False) -> bytes:
+    """Create a key file (mode 600): 64 hex characters of a new random 32-byte key (or ``key``) and a
+    newline. An existing file is the key paired with a vehicle: refused unless ``force``."""
     key = key if key is not None else os.urandom(32)
     path = Path(path)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if force else os.O_EXCL)
+    try:
+        fd = os.open(path, flags, 0o600)
+    except FileExistsError:
+        raise KeyFileError(f"{path} exists (the key paired with a vehicle?): not overwritten; "
+                           f"use --force to replace it") from None
     with os.fdopen(fd, "w") as f:
         f.write(key.hex() + "\n")
     os.chmod(path, 0o600)
@@ -124,16 +134,18 @@ class UdpTransport:
     def busy(self) -> bool:
         return False
 
-    def read(self) -> bytes:
-        out = b""
-        while True:
+    def read(self, max_bytes: int) -> bytes:
+        """Datagrams that have arrived, whole, until at least ``max_bytes`` (the rest stays queued)."""
+        out = bytearray()
+        while len(out) < max_bytes:
             try:
                 data, addr = self.sock.recvfrom(65536)
             except (BlockingIOError, OSError):
-                return out
+                break
             out += data
             if self.remote is None:
                 self.remote = addr
+        return bytes(out)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -164,9 +176,9 @@ class SerialTransport:
         except OSError:
             return False
 
-    def read(self) -> bytes:
+    def read(self, max_bytes: int) -> bytes:
         try:
-            n = self.port.in_waiting
+            n = min(self.port.in_waiting, max_bytes)
             return self.port.read(n) if n else b""
         except OSError:
             return b""
@@ -200,6 +212,7 @@ class LinkStats:
     frames_received: int = 0
     bytes_received: int = 0
     rejected: dict[str, int] = field(default_factory=dict)
+    frame_bytes: dict[str, int] = field(default_factory=dict)   # size of the last frame sent, by message
     lost: int = 0                   # from sequence-number gaps of accepted frames
     dropped_busy: int = 0           # frames not sent because the link was still busy
     last_heartbeat_s: float = float("-inf")
@@ -263,11 +276,12 @@ class Endpoint:
         ok = self.transport.write(buf)
         if ok:
             self.stats.sent(now_s, len(buf))
+            self.stats.frame_bytes[msg.get_type()] = len(buf)
         return ok
 
     def receive(self) -> list:
         """Accepted messages from what has arrived; rejected frames are counted by reason."""
-        data = self.transport.read()
+        data = self.transport.read(MAX_READ_BYTES)
         if not data:
             return []
         out = []

@@ -12,6 +12,15 @@ what the motor gives just above the dead band is served by the idle pulse.
 
 ESC endpoints: ``pwm_min_us`` (stopped: disarmed, failsafe), ``pwm_idle_us`` (armed, spinning at
 the least), ``pwm_max_us``.
+
+Battery voltage. The curve is measured at ``voltage_ref_v``; at an equal pulse a rotor's speed goes
+about with the voltage and its thrust with the speed squared, so the model is
+
+    f(u, V) = f(u) · (V / V_ref)^k                 k = ``voltage_exponent`` (≈ 2; fitted by
+                                                    `quadfly calibrate thrust` from stand data)
+
+and a thrust F at the measured V is asked of the curve as F / (V/V_ref)^k. V is clamped to
+[``voltage_min_v``, ``voltage_max_v``]: a reading outside is a fault, not a battery.
 """
 from __future__ import annotations
 
@@ -30,11 +39,21 @@ class ThrustMapParams(Validated):
     coeff_a_n: tuple[float, ...] = param("per motor: a of c + b x + a x²", "N")
     coeff_b_n: tuple[float, ...] = param("per motor: b", "N")
     coeff_c_n: tuple[float, ...] = param("per motor: c (thrust just above the dead band)", "N", lo=0.0)
+    voltage_ref_v: float = param("battery voltage at which the curve was measured", "V", lo=1.0, hi=60.0)
+    voltage_exponent: float = param("k of thrust ∝ (V/V_ref)^k at equal pulse (0: no voltage scaling)", "",
+                                    lo=0.0, hi=4.0)
+    voltage_min_v: float = param("least battery voltage believed (lower readings are clamped)", "V",
+                                 lo=1.0, hi=60.0)
+    voltage_max_v: float = param("largest battery voltage believed (higher readings are clamped)", "V",
+                                 lo=1.0, hi=60.0)
 
     def _validate(self) -> None:
         if not self.pwm_min_us <= self.pwm_idle_us < self.pwm_max_us:
             self._fail("pwm_idle_us", f"must satisfy pwm_min_us {self.pwm_min_us} <= pwm_idle_us < "
                        f"pwm_max_us {self.pwm_max_us}")
+        if not self.voltage_min_v <= self.voltage_ref_v <= self.voltage_max_v:
+            self._fail("voltage_ref_v", f"must lie in [voltage_min_v {self.voltage_min_v}, voltage_max_v "
+                       f"{self.voltage_max_v}]")
         for name in ("deadband_us", "coeff_a_n", "coeff_b_n", "coeff_c_n"):
             if len(getattr(self, name)) != 4:
                 self._fail(name, "must have 4 values, one per motor")
@@ -58,6 +77,14 @@ class ThrustMap:
             return 0.0
         x = (min(pulse_us, p.pwm_max_us) - u_db) / (p.pwm_max_us - u_db)
         return p.coeff_c_n[i] + p.coeff_b_n[i] * x + p.coeff_a_n[i] * x * x
+
+    def voltage_factor(self, voltage_v: float | None) -> float:
+        """(V/V_ref)^k, the thrust at a pulse relative to the curve; 1 while V is unknown."""
+        p = self.params
+        if voltage_v is None or not math.isfinite(voltage_v):
+            return 1.0
+        v = min(p.voltage_max_v, max(p.voltage_min_v, voltage_v))
+        return (v / p.voltage_ref_v) ** p.voltage_exponent
 
     def max_thrust(self, i: int) -> float:
         return self.thrust(i, self.params.pwm_max_us)

@@ -126,12 +126,16 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     # Validate every file before anything starts: a bad value is reported here, by file and name.
     sim_p = config.load_sim_node(sim_files) if hil is None else None
     if hil is not None:
+        if hil.encoding != "pwm":
+            raise ConfigError(f"--hil --encoding {hil.encoding}: the onboard stage (firmware/pwm_stage) takes the pwm "
+                              "encoding only; actuator_controls is for a flight stack that mixes onboard "
+                              "(docs/vehicle-link.md)")
         bridge_files = list(hil.bridge_files) or [config.config_dir() / "bridge.yaml"]
         config.load_bridge(bridge_files)
         from quad_bridge.mavlink_link import write_key_file
         if key_file is None:
             key_file = out / "link.key"
-            write_key_file(key_file)
+            write_key_file(key_file, force=True)      # a key of this flight only
         sim_p = config.load_sim_node(sim_files)
     ctrl_p = config.load_controller(ctrl_files)
     mission_p = config.load_mission(mission_file)

@@ -4,7 +4,7 @@
 # classes, no dataclasses or typing), like the firmware itself.
 #
 # Conventions copied from MicroPython's rp2 port: ticks_us() counts microseconds modulo
-# TICKS_PERIOD = 2**30 and ticks_diff(a, b) is the signed difference in (-2**29, 2**29]; PWM takes
+# TICKS_PERIOD = 2**30 and ticks_diff(a, b) is the signed difference in [-2**29, 2**29); PWM takes
 # freq= and duty_ns=; UART(id, baudrate=, tx=, rx=, rxbuf=, timeout=) with read(n) -> bytes or None
 # (None when nothing is waiting), any(), write(); bytes beyond rxbuf are lost (an overrun).
 

@@ -108,11 +108,11 @@ class EmulatedStage:
         self.transport = transport
         self.key = key
         self.resets = 0
-        self._t0_s: float | None = None
         self._dead_until_s: float | None = None
-        self._boot(0.0)
+        self._boot(None)
 
-    def _boot(self, now_s: float) -> None:
+    def _boot(self, now_s: float | None) -> None:
+        """Power-up: a new board and firmware; its clock starts at the first step after ``now_s``."""
         self.board = fake_machine.FakeBoard()
         p = self.board_params
         fw_cfg = stage_config.check(self.cfg)
@@ -155,8 +155,8 @@ class EmulatedStage:
     # --- the loop --------------------------------------------------------------------------------
     def step(self, now_s: float) -> list[float]:
         """Bytes in, one firmware step at ``now_s``, bytes out; the four pulses [µs]."""
-        if self._t0_s is None:
-            self._t0_s = now_s
+        if self._boot_s is None:
+            self._boot_s = now_s
         if self._dead_until_s is not None:
             if now_s < self._dead_until_s:
                 self.transport.read(self.cfg["uart_rxbuf_bytes"])      # the radio talks to a board in reset
