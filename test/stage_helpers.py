@@ -76,7 +76,7 @@ class ScriptedStage:
         self.parser = mavlink.MAVLink(None)
 
     def step(self, dt_us=1000, rx=b""):
-        self.clock.advance_us(dt_us)
+        self.clock.advance_us(int(round(dt_us)))
         if rx:
             self.uart.inject(rx)
         self.fw.step()

@@ -325,3 +325,63 @@ def test_actuator_controls_frames_are_refused_by_the_stage_firmware():
     time.sleep(0.05)
     assert st.step(t) == [1000.0] * 4 and st.state == "ARMED"
     assert st.rejected == {"unsupported": 1}
+
+
+# --- the bridge's side of the hardened link ----------------------------------------------------------
+def test_battery_voltage_from_sys_status_scales_the_thrust_map():
+    """thrust(u, V) = f(u) (V/V_ref)^k (thrust_map.py): at a lower voltage the same thrust needs a
+    longer pulse, by hand: the pulse whose curve thrust is F (V_ref/V)^k."""
+    p = Pair()
+    st, _ = make_stage(p)
+    b = p.bridge
+    t = time.time()
+    b.on_flight_state("ARMED", t)
+    assert b.battery_voltage_v is None
+    time.sleep(0.05)
+    st.board.adc_u16[26] = round(10.0 / 4.0 / 3.3 * 65535)        # 10.0 V behind the 4:1 divider
+    for k in range(3):
+        st.step(t + 0.6 * k)                                           # SYS_STATUS every 0.5 s
+        time.sleep(0.03)
+        b.tick(t + 0.6 * k)
+    assert b.battery_voltage_v == pytest.approx(10.0, abs=0.002)
+    assert b.stage_state == "ARMED" and b.stage_armed is True
+    tm = BP.thrust_map
+    k = (b.battery_voltage_v / tm.voltage_ref_v) ** tm.voltage_exponent
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), t + 1.3, t + 1.3)
+    want = ThrustMap(tm).pulse_for(0, b.mixer.mix(4.14, (0.0, 0.0, 0.0)).thrust_n[0] / k)
+    assert b.last_pulses_us[0] == round(want)
+    assert b.last_pulses_us[0] > ThrustMap(tm).pulse_for(0, 4.14 / 4) + 20           # ~10 % more thrust asked
+    # Out of the believed range: clamped, not extrapolated.
+    assert ThrustMap(tm).voltage_factor(3.0) == pytest.approx((tm.voltage_min_v / tm.voltage_ref_v) ** tm.voltage_exponent)
+    assert ThrustMap(tm).voltage_factor(None) == 1.0
+
+
+def test_bridge_takes_frames_only_from_its_vehicle_and_acks_only_for_itself():
+    p = Pair()
+    b = p.bridge
+    from quad_bridge.mavlink_link import UdpTransport
+    other = Endpoint(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", p.bridge_ep.transport.local_port)), 2, 1, KEY, 3,
+                     require_signed=True)
+    t = time.time()
+    b.on_flight_state("ARMED", t)
+    assert p.vehicle_msgs()                                                       # the vehicle heard the ARM
+    other.send(mavlink.MAVLink_heartbeat_message(2, 0, 128, 0, 4, 3), t)          # vehicle 2's heartbeat
+    p.vehicle_ep.send(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 77, 1), t)   # an ACK for system 77
+    time.sleep(0.05)
+    b.tick(t)
+    assert b.stage_armed is None and b.awaiting_ack
+    assert p.bridge_ep.stats.rejected == {"wrong_source": 1, "wrong_target": 1}
+    p.vehicle_ep.send(mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 255, 190), t)
+    time.sleep(0.05)
+    b.tick(t)
+    assert not b.awaiting_ack
+
+
+def test_keygen_refuses_to_overwrite_the_paired_key(tmp_path):
+    f = tmp_path / "link.key"
+    key = write_key_file(f)
+    assert len(f.read_text()) == 65 and bytes.fromhex(f.read_text().strip()) == key     # 64 hex + newline
+    with pytest.raises(KeyFileError, match="exists"):
+        write_key_file(f)
+    assert read_key_file(f) == key
+    assert write_key_file(f, force=True) != key

@@ -283,3 +283,267 @@ def test_one_byte_stream_gives_identical_outputs_under_micropython_and_cpython(t
     for s in ("ACTIVE", "RAMP", "FAILSAFE", "KILLED", "ARMED"):
         assert s in states
     assert "rearm_acknowledged=1" in b[-2] and "wrong_target=2" in b[-1] and "bad_signature=1" in b[-1]
+
+
+# --- the stage's rules under attack (scripted clock and byte stream) ---------------------------------
+def armed_stage(**kw):
+    s = ScriptedStage(**kw)
+    g = Gcs()
+    s.step(rx=g.arm())
+    s.step(13333, g.pulses(HOVER))
+    assert s.state == "ACTIVE" and s.pulses() == list(HOVER)
+    return s, g
+
+
+def test_frames_for_another_vehicle_or_from_another_sender_are_not_obeyed_and_are_reported():
+    s = ScriptedStage()
+    g = Gcs()
+    s.step(rx=g.arm(target=(2, 1)))                       # ARM for vehicle 2
+    s.step(rx=g.arm(target=(0, 0)))                       # broadcast ARM: not for a vehicle's motors
+    assert s.state == "DISARMED" and not s.received("COMMAND_ACK")
+    s.step(rx=g.arm(target=(1, 0)))                       # component 0 = every component of vehicle 1
+    assert s.state == "ARMED"
+    s.step(13333, g.pulses(HOVER))
+    s.step(13333, g.arm(False, target=(2, 1)) + g.pulses((2000,) * 4, target=(2, 1)))   # DISARM, pulses for 2
+    s.step(13333, Gcs(sysid=42).arm(False))                # signed with the key, but not the bridge
+    assert s.state == "ACTIVE" and s.pulses() == list(HOVER)
+    assert s.fw.rejected_counts() == {"wrong_target": 4, "wrong_source": 1}
+    s.step(1_000_000, g.pulses(HOVER))
+    sys_status = s.received("SYS_STATUS")[-1]
+    assert sys_status.errors_count1 == 5 and sys_status.errors_comm == 5     # reported to the bridge
+
+
+def test_pulses_outside_1000_2000_are_refused_whole_and_the_limits_accepted():
+    s, g = armed_stage()
+    for ch in ((999, 1500, 1500, 1500), (1500, 1500, 1500, 2001), (0, 1500, 1500, 1500), (65535,) * 4):
+        s.step(13333, g.pulses(ch))
+        assert s.pulses() == list(HOVER)
+    s.step(13333, g.pulses((1000, 2000, 1000, 2000)))
+    assert s.pulses() == [1000.0, 2000.0, 1000.0, 2000.0]
+    assert s.fw.rejected_counts() == {"bad_pulses": 4}
+
+
+def test_an_arm_resent_in_flight_is_only_acknowledged():
+    """The bridge resends ARM when an ACK is lost: the flight must go on, thrust untouched."""
+    s, g = armed_stage()
+    s.received()
+    s.step(1000, g.arm(confirmation=1))
+    assert s.state == "ACTIVE" and s.pulses() == list(HOVER)
+    ack = s.received("COMMAND_ACK")
+    assert len(ack) == 1 and ack[0].result == mavlink.MAV_RESULT_ACCEPTED
+    assert s.fw.counters["rearm_acknowledged"] == 1
+    for _ in range(5):                                   # still flying on the stream, no re-arm wait
+        assert s.step(13333, g.pulses(HOVER)) == list(HOVER)
+
+
+def test_kill_input_forces_minimum_pulses_and_a_latched_disarm():
+    s, g = armed_stage(cfg=stage_cfg(kill_input=True, kill_active_low=True))
+    s.board.pins[15] = 0                                 # switch closed to ground
+    assert s.step(13333, g.pulses(HOVER)) == [1000.0] * 4 and s.state == "KILLED"
+    s.step(1_000_000)
+    assert s.received("HEARTBEAT")[-1].system_status == mavlink.MAV_STATE_EMERGENCY
+    s.step(13333, g.arm())
+    assert s.state == "KILLED" and s.received("COMMAND_ACK")[-1].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    s.board.pins[15] = 1                                 # released: still disarmed ...
+    assert s.step(13333, g.pulses(HOVER)) == [1000.0] * 4 and s.state == "KILLED"
+    s.step(13333, g.arm())                               # ... until an ARM and a fresh stream
+    assert s.step(13333, g.pulses(HOVER)) == list(HOVER)
+
+
+def test_failsafe_timing_holds_across_the_ticks_wraparound():
+    """The board's ticks_us wraps every 2**30 µs (17.9 min): the stage's ages come from tick
+    differences, so hold, ramp and disarm happen at their ages when the wrap falls in between."""
+    s, g = armed_stage(ticks0=2 ** 30 - 150_000)         # the wrap comes 0.15 s after boot
+    t_frame = s.fw.t_us
+    cfg = s.fw.cfg
+    s.step(cfg["hold_s"] * 1e6 - 1000 - (s.fw.t_us - t_frame))
+    assert s.state == "ACTIVE"
+    s.step(0.5 * (cfg["ramp_end_s"] - cfg["hold_s"]) * 1e6 + 1000)
+    age = s.fw.t_us - t_frame
+    assert s.clock.now < 2 ** 29                        # the clock has wrapped
+    frac = (cfg["ramp_end_s"] * 1e6 - age) / ((cfg["ramp_end_s"] - cfg["hold_s"]) * 1e6)
+    assert s.pulses() == pytest.approx([1000 + (u - 1000) * frac for u in HOVER], abs=0.002)
+    s.step(cfg["ramp_end_s"] * 1e6 - age + 1)
+    assert s.state == "FAILSAFE" and s.pulses() == [1000.0] * 4
+
+
+def flood_frames(n, rng):
+    """Forged, signed pulse frames with good CRCs (each costs the stage a SHA-256) and garbage."""
+    forger = Gcs(key=OTHER_KEY)
+    out = []
+    for k in range(n):
+        out.append(forger.pulses((2000,) * 4) if k % 4 else bytes(rng.randrange(256) for _ in range(68)))
+    return out
+
+
+@pytest.mark.parametrize("rx_bytes_per_step", [256, 4096])
+def test_a_flood_cannot_hold_off_the_motors_off_deadline(rx_bytes_per_step):
+    """1.5 s of flood, 10 times what a UDP link at 75 Hz carries, right after the last genuine frame.
+    Parsing costs the stage 10 µs a byte on its own clock (a pessimistic MicroPython figure), so the
+    flood really eats its time. Motors off must come at ramp_end_s after the last genuine frame plus
+    at most one loop step: the pause plus the cost of the bytes one step reads."""
+    cost = 10
+    cfg = stage_cfg(rx_bytes_per_step=rx_bytes_per_step, uart_rxbuf_bytes=8192)
+    s, g = armed_stage(cfg=cfg, cost_us_per_byte=cost)
+    t_last = s.fw.last_rx_us
+    rng = random.Random(6)
+    burst = b"".join(flood_frames(500, rng))           # ~30 kB per ms offered
+    off_us = None
+    while s.fw.t_us - t_last < 1_500_000:
+        s.step(1000, burst)
+        if off_us is None and s.pulses() == [1000.0] * 4:
+            off_us = s.fw.t_us - t_last
+    step_bound_us = 1000 + rx_bytes_per_step * cost
+    assert off_us is not None and s.state == "FAILSAFE"
+    assert cfg["ramp_end_s"] * 1e6 <= off_us <= cfg["ramp_end_s"] * 1e6 + step_bound_us, off_us
+    assert s.fw.rejected_counts()["bad_signature"] > 100 and s.uart.overrun_bytes > 0
+    print(f"\nflood, {rx_bytes_per_step} B/step: motors off {off_us / 1e6:.4f} s after the last genuine frame")
+
+
+def test_a_flood_over_a_real_udp_socket_cannot_hold_off_the_deadline():
+    """The same through the simulator's hardware layer and a real socket, the flood queued in the
+    socket before the stage steps (so its size does not depend on the scheduler); the stage's clock
+    is the test's: 2 ms a step, as in the simulator."""
+    from quad_bridge.mavlink_link import UdpTransport
+    from quad_sim_node.pwm_stage import EmulatedStage
+    from helpers import sim_params
+    sp = sim_params()
+    rx = UdpTransport(("127.0.0.1", 0), None)
+    tx = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", rx.local_port))
+    st = EmulatedStage(stage_cfg(), sp.stage_board, rx, KEY)
+    g = Gcs()
+    t = 0.0
+    tx.write(g.arm())
+    tx.write(g.pulses(HOVER))
+    import time
+    time.sleep(0.05)
+    st.step(t)
+    assert st.state == "ACTIVE"
+    t_last = st.fw.last_rx_us
+    for f in flood_frames(1500, random.Random(7)):
+        tx.write(f)
+    time.sleep(0.05)
+    off = None
+    while t < 1.0:
+        t += 0.002
+        if st.step(t) == [1000.0] * 4 and off is None:
+            off = (st.fw.t_us - t_last) / 1e6
+    assert off is not None and 0.5 <= off <= 0.5 + 0.002 + 1e-6, off
+    assert st.rejected["bad_signature"] > 100
+    rx.close()
+    tx.close()
+
+
+def genuine_stream(n, g, bad_at, bad):
+    chunks = []
+    for k in range(n):
+        f = g.pulses((1100 + k, 1500, 1500, 1500))
+        chunks.append((bad if k == bad_at else b"") + f)
+    return chunks
+
+
+@pytest.mark.parametrize("header", [
+    bytes([0xFD, 0xFF, 0, 0, 0, 255, 190, 70, 0, 0]),            # length 255: no RC_CHANNELS_OVERRIDE is that long
+    bytes([0xFD, 38, 1, 0, 0, 255, 190, 70, 0, 0]),              # a plausible signed header: 63 bytes claimed
+])
+def test_one_bad_header_loses_no_genuine_frame(header):
+    """One injected 10-byte header before a genuine frame, in a 75 Hz stream of one frame per chunk.
+    Before (pymavlink's robust parser, what the stage used): frames lost. Now: none lost, and none
+    later than the next chunk."""
+    n, bad_at = 40, 10
+    g = Gcs()
+    chunks = genuine_stream(n, g, bad_at, header)
+    pym = mavlink.MAVLink(None)
+    pym.robust_parsing = True
+    got_before = [m.chan1_raw for c in chunks for m in (pym.parse_buffer(c) or []) if m.get_type() == "RC_CHANNELS_OVERRIDE"]
+    s = ScriptedStage()
+    s.step(rx=Gcs(ts=TS0 - 10 ** 6).arm())
+    got, late = [], 0
+    for k, c in enumerate(chunks):
+        before = s.fw.counters["pulse_frames"]
+        s.step(13333, c)
+        if s.fw.counters["pulse_frames"] == before:
+            late += 1
+        got.append(s.pulses()[0])
+    lost_before = n - len(got_before)
+    print(f"\nheader {header[:3].hex()}: genuine frames lost, pymavlink {lost_before}, stage {n - s.fw.counters['pulse_frames']}; "
+          f"late by one chunk: {late}")
+    assert s.fw.counters["pulse_frames"] == n
+    assert late <= 1
+    assert got[-1] == 1100 + n - 1
+
+
+def test_pymavlinks_parser_loses_frames_to_a_length_255_header():
+    """The 'before' figure of the test above, kept as a fact about the old link layer."""
+    chunks = genuine_stream(40, Gcs(), 10, bytes([0xFD, 0xFF, 0, 0, 0, 255, 190, 70, 0, 0]))
+    pym = mavlink.MAVLink(None)
+    pym.robust_parsing = True
+    got = [m for c in chunks for m in (pym.parse_buffer(c) or []) if m.get_type() == "RC_CHANNELS_OVERRIDE"]
+    assert len(got) < 40
+    print(f"\npymavlink lost {40 - len(got)} of 40 genuine frames to one length-255 header")
+
+
+def test_timesync_and_ping_are_answered_and_sys_status_carries_the_battery():
+    s = ScriptedStage()
+    g = Gcs()
+    s.board.adc_u16[26] = 55000
+    s.step(1000, g.heartbeat())
+    s.step(2_000_000, g.timesync(123456) + g.ping(987654, 42))
+    m = s.received()
+    ts = [x for x in m if x.get_type() == "TIMESYNC"]
+    assert len(ts) == 1 and ts[0].ts1 == 123456 and ts[0].tc1 == s.fw.t_us * 1000     # the stage's time [ns]
+    s.step(1_000_000)
+    m += s.received()
+    ping = [x for x in m if x.get_type() == "PING"]
+    assert len(ping) == 1 and (ping[0].seq, ping[0].time_usec, ping[0].target_system) == (42, 987654, 255)
+    st = [x for x in m if x.get_type() == "SYS_STATUS"][-1]
+    cfg = s.fw.cfg
+    assert st.voltage_battery == round(55000 / 65535 * cfg["adc_ref_v"] * cfg["battery_divider"] * 1000)
+
+
+def test_nothing_is_sent_before_the_stage_has_a_signing_time():
+    """Without a clock, the stage signs with the bridge's newest timestamp plus its own time since:
+    before the first genuine frame it has none and stays silent (a frame signed with time 0 would be
+    refused by the bridge as a stale stream)."""
+    s = ScriptedStage()
+    for _ in range(5):
+        s.step(500_000)
+    assert s.tx == [] and s.fw.counters["tx_held_no_time"] > 0
+    s.step(1000, Gcs().heartbeat())
+    assert [m.get_type() for m in s.received()] == ["HEARTBEAT", "SERVO_OUTPUT_RAW", "SYS_STATUS"]
+
+
+def test_a_firmware_exception_is_a_board_reset_pins_quiet_then_disarmed():
+    from quad_sim_node.pwm_stage import EmulatedStage
+    from helpers import sim_params
+    from quad_bridge.mavlink_link import UdpTransport
+    rx = UdpTransport(("127.0.0.1", 0), None)
+    st = EmulatedStage(stage_cfg(), sim_params().stage_board, rx, KEY)
+    st.step(0.0)
+
+    def hang():
+        raise MemoryError("memory allocation failed")
+    st.fw.step = hang
+    assert st.step(0.01) == [0.0] * 4 and st.state == "RESET" and st.resets == 1
+    assert st.step(0.01 + st.cfg["watchdog_timeout_s"] - 0.001) == [0.0] * 4
+    assert st.step(0.02 + st.cfg["watchdog_timeout_s"]) == [1000.0] * 4 and st.state == "DISARMED"
+    rx.close()
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("hold_s", 0.6, "ramp_end_s = 0.5: must be after hold_s"),
+    ("pwm_freq_hz", 600.0, "pwm_freq_hz = 600.0: must lie in"),
+    ("pwm_max_us", 2100, "pwm_freq_hz = 496.0: its period must be longer than pwm_max_us"),
+    ("rx_bytes_per_step", 1.5, "rx_bytes_per_step = 1.5: must be an integer"),
+    ("surprise", 1, "surprise = 1: unknown parameter"),
+])
+def test_a_bad_board_config_stops_the_stage_with_the_field_and_the_value(key, value, match):
+    with pytest.raises(ValueError, match=match):
+        stage_config.check(stage_cfg(**{key: value}))
+    from quad_common.config import ConfigError
+    from quad_sim_node.pwm_stage import StageParams
+    from helpers import sim_params
+    import dataclasses
+    if key in {f.name for f in dataclasses.fields(StageParams)}:
+        with pytest.raises(ConfigError):
+            dataclasses.replace(sim_params().stage, **{key: value})
