@@ -93,6 +93,7 @@ class Bridge:
         self.stage_state: str | None = None     # its failsafe state, from the heartbeat's custom_mode
         self.battery_voltage_v: float | None = None   # from its SYS_STATUS
         self.stage_errors: dict[str, int] = {}  # its SYS_STATUS error counters
+        self.stage_outputs_us: tuple[int, ...] | None = None   # its SERVO_OUTPUT_RAW: what the ESCs get
         self.last_pulses_us: tuple[float, ...] = (params.thrust_map.pwm_min_us,) * 4
         self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
         self._next_heartbeat = -math.inf
@@ -122,6 +123,16 @@ class Bridge:
         msg = mavlink.MAVLink_set_actuator_control_target_message(int(now_s * 1e6), 0, p.link.target_system,
                                                                   p.link.target_component, ctl + [0.0] * 4)
         return self.ep.send(msg, now_s, drop_if_busy=True)
+
+    def send_pulses(self, pulses_us, now_s: float) -> bool:
+        """Raw pulses (`quadfly motor-test`), only while the stage has been asked to arm, each within
+        [pwm_min_us, pwm_max_us]; never from a flight (the controller's commands go through on_command)."""
+        tm = self.params.thrust_map
+        if not self.armed:
+            raise RuntimeError("pulses are sent only after an ARM")
+        if len(pulses_us) != 4 or not all(tm.pwm_min_us <= u <= tm.pwm_max_us for u in pulses_us):
+            raise ValueError(f"pulses {list(pulses_us)}: four values in [{tm.pwm_min_us}, {tm.pwm_max_us}] µs")
+        return self._send_pulses(pulses_us, now_s)
 
     def on_command(self, thrust_n: float, torque_flu: Vec3, stamp_s: float, now_s: float) -> bool:
         """A new command_wrench: mixed, mapped, sent now, or dropped (stale, disarmed, busy)."""
@@ -199,6 +210,8 @@ class Bridge:
                 self.ep.stats.last_heartbeat_s = now_s
                 self.stage_armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 self.stage_state = STAGE_STATES[m.custom_mode] if m.custom_mode < len(STAGE_STATES) else None
+            elif t == "SERVO_OUTPUT_RAW":
+                self.stage_outputs_us = (m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw)
             elif t == "SYS_STATUS":
                 self.battery_voltage_v = None if m.voltage_battery == UINT16_UNKNOWN else m.voltage_battery / 1000.0
                 self.stage_errors = {"comm": m.errors_comm, "target_or_source": m.errors_count1,

@@ -6,6 +6,10 @@
     quadfly paper loop --out DIR          Sec. III-C, figures + metrics.json
     quadfly paper notes                   the measurements quoted in docs/paper-notes.md
     quadfly bench sim                     speed of the 1 kHz closed loop and of each core step
+    quadfly keygen FILE                   a new MAVLink 2 signing key (refuses to overwrite)
+    quadfly calibrate thrust STAND.csv    the bridge's thrust map from thrust-stand data
+    quadfly motor-test --motor N ...      one motor at a time, props off, through the link and stage
+    quadfly firmware install --port P     the stage firmware, config and key onto a board (mpremote)
     quadfly bag info|salvage|rerun|plot   flight data (quad_flight_data.cli)
 """
 from __future__ import annotations
@@ -60,9 +64,89 @@ def _fly(args) -> int:
 
 def _keygen(args) -> int:
     from quad_bridge.mavlink_link import write_key_file
-    write_key_file(args.file)
-    print(f"wrote {args.file} (mode 600); give the same file to quad_bridge (link.key_file) and to the "
-          f"vehicle's stage", file=sys.stderr)
+    write_key_file(args.file, force=args.force)
+    print(f"wrote {args.file} (mode 600: 64 hex characters, a 32-byte key); give the same file to quad_bridge "
+          f"(link.key_file) and to the vehicle's stage (quadfly firmware install --key)", file=sys.stderr)
+    return 0
+
+
+def _tools_params(cls, section: str, path):
+    from quad_common.config import from_params
+    from quad_common.params_file import node_params
+    from . import config
+    path = path or config.config_dir() / "vehicle_tools.yaml"
+    return from_params(cls, node_params(path, section), source=f"{path} [{section}]")
+
+
+def _bridge_files(args):
+    from . import config
+    return list(args.bridge or [config.config_dir() / "bridge.yaml"])
+
+
+def _calibrate(args) -> int:
+    from .calibration import CalibrationParams, calibrate
+    p = _tools_params(CalibrationParams, "quadfly_calibrate", args.settings)
+    s = calibrate(Path(args.csv), Path(args.out), p, _bridge_files(args))
+    for m, r in s["motors"].items():
+        print(f"motor {m}: dead band {r['deadband_us']:g} µs, f = {r['c_n']:.4f} + {r['b_n']:.4f} x + {r['a_n']:.4f} x², "
+              f"{r['points']} readings, RMS residual {1e3 * r['rms_residual_n']:.1f} mN, "
+              f"max {1e3 * r['max_abs_residual_n']:.1f} mN")
+    print(f"voltage: V_ref {s['voltage_ref_v']:.2f} V, k = {s['voltage_exponent']:.3f} "
+          f"({'fitted' if s['voltage_exponent_fitted'] else 'from the bridge file'})")
+    print(f"thrust_map.yaml (the bridge's params section), fit.json, residuals.csv, thrust_fit.png in {args.out}/",
+          file=sys.stderr)
+    return 0
+
+
+def _motor_test(args) -> int:
+    from quad_bridge.bridge import Bridge
+    from quad_bridge.bridge_node import open_endpoint
+    from . import config, motor_test
+    p = _tools_params(motor_test.MotorTestParams, "quadfly_motor_test", args.settings)
+    bp = config.load_bridge(_bridge_files(args))
+    over = {}
+    if args.key_file:
+        over["key_file"] = args.key_file
+    import dataclasses
+    bp = dataclasses.replace(bp, link=dataclasses.replace(bp.link, **over))
+
+    def confirm() -> bool:
+        if args.yes:
+            return True
+        print("PROPELLERS OFF? The motors will spin. Type 'yes' to go on: ", end="", file=sys.stderr, flush=True)
+        return sys.stdin.readline().strip() == "yes"
+    ep = open_endpoint(bp.link)
+    try:
+        rep = motor_test.run(Bridge(bp, ep), p, args.motor, args.pulse, args.seconds, confirm,
+                             log=lambda s: print(s, file=sys.stderr))
+    finally:
+        ep.transport.close()
+    for m, r in rep["motors"].items():
+        print(f"motor {m}: {'the stage output the pulse on that motor only' if r['confirmed'] else 'NOT confirmed by the stage'}"
+              f" (its outputs seen: {r['stage_outputs_us']})")
+    print("disarmed" if rep["disarmed"] else "DISARM not acknowledged: check the stage")
+    return 0 if rep["disarmed"] and all(r["confirmed"] for r in rep["motors"].values()) else 1
+
+
+def _firmware(args) -> int:
+    import subprocess
+    import tempfile
+    from . import config, firmware_install as fi
+    board = fi.load_board_params(args.stage or config.config_dir() / "pwm_stage.yaml")
+    fi.check_pairing(board, config.load_bridge(_bridge_files(args)))
+    staging = Path(args.staging) if args.staging else Path(tempfile.mkdtemp(prefix="pwm_stage_"))
+    files = fi.prepare(staging, board, Path(args.key) if args.key else None)
+    argv = fi.mpremote_argv(args.mpremote or fi.find_mpremote(), args.port, files)
+    print(" ".join(argv))
+    if args.dry_run:
+        print(f"dry run: nothing sent; the files are in {staging}/", file=sys.stderr)
+        return 0
+    r = subprocess.run(argv)
+    if r.returncode != 0:
+        print(f"quadfly: mpremote failed (exit {r.returncode}); is the board on {args.port} running MicroPython?",
+              file=sys.stderr)
+        return 1
+    print(f"installed {len(files)} files on {args.port}; the board has restarted into the stage", file=sys.stderr)
     return 0
 
 
@@ -149,9 +233,42 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--key-file", help="signing key file (default: a new one in the output directory)")
     pf.set_defaults(func=_fly)
 
-    pk = sub.add_parser("keygen", help="write a new 32-byte MAVLink 2 signing key file (mode 600)")
+    pk = sub.add_parser("keygen", help="write a new MAVLink 2 signing key file: 64 hex characters (32 bytes), mode 600")
     pk.add_argument("file")
+    pk.add_argument("--force", action="store_true", help="replace an existing key file (the vehicle keeps the old "
+                                                         "one until it is installed again)")
     pk.set_defaults(func=_keygen)
+
+    pc = sub.add_parser("calibrate", help="vehicle calibration from bench data")
+    csub = pc.add_subparsers(dest="calibrate_cmd", required=True)
+    s = csub.add_parser("thrust", help="fit the thrust map (pulse -> thrust, voltage, yaw moment) to thrust-stand data")
+    s.add_argument("csv", help="stand readings: motor,pulse_us,thrust_n[,torque_nm][,voltage_v] (docs/onboard-stage.md)")
+    s.add_argument("--out", required=True, help="output directory: thrust_map.yaml, fit.json, residuals.csv, plot")
+    s.add_argument("--bridge", action="append", help="the bridge's params file(s) (default config/bridge.yaml)")
+    s.add_argument("--settings", help="params file with quadfly_calibrate (default config/vehicle_tools.yaml)")
+    s.set_defaults(func=_calibrate)
+
+    pm = sub.add_parser("motor-test", help="props off: one motor at a time at a low pulse, through the link and stage")
+    pm.add_argument("--motor", type=int, nargs="+", required=True, help="motor(s) 1-4, in this order")
+    pm.add_argument("--pulse", type=float, required=True, help="pulse [µs], at most quadfly_motor_test.max_pulse_us")
+    pm.add_argument("--seconds", type=float, required=True, help="time each motor spins [s]")
+    pm.add_argument("--yes", action="store_true", help="do not ask for confirmation (props are off)")
+    pm.add_argument("--bridge", action="append", help="the bridge's params file(s) (default config/bridge.yaml)")
+    pm.add_argument("--key-file", help="signing key (default: the bridge file's link.key_file)")
+    pm.add_argument("--settings", help="params file with quadfly_motor_test (default config/vehicle_tools.yaml)")
+    pm.set_defaults(func=_motor_test)
+
+    pw = sub.add_parser("firmware", help="the onboard stage's firmware")
+    wsub = pw.add_subparsers(dest="firmware_cmd", required=True)
+    s = wsub.add_parser("install", help="copy the stage firmware, its config and the key to a board (mpremote)")
+    s.add_argument("--port", required=True, help="the board's serial port, e.g. /dev/ttyACM0")
+    s.add_argument("--key", help="the signing key file (the bridge's link.key_file)")
+    s.add_argument("--stage", help="params file with the pwm_stage section (default config/pwm_stage.yaml)")
+    s.add_argument("--bridge", action="append", help="the bridge's params file(s), to check the pairing")
+    s.add_argument("--staging", help="where to write stage_config.json and the key copy (default: a temp dir)")
+    s.add_argument("--mpremote", help="the mpremote executable (default: the venv's)")
+    s.add_argument("--dry-run", action="store_true", help="print the mpremote command; send nothing")
+    s.set_defaults(func=_firmware)
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)

@@ -1,0 +1,16 @@
+# Settings of the vehicle bench tools (`quadfly calibrate thrust`, `quadfly motor-test`).
+quadfly_calibrate:
+  ros__parameters:
+    zero_thrust_n: 0.01          # the stand's noise floor: readings at or below are "no thrust"
+    min_points_per_motor: 8
+    max_rms_residual_n: 0.05     # a fit worse than this is refused
+    min_voltage_span_v: 0.3      # the voltage exponent is fitted only from readings spanning this
+    voltage_exponent_max: 4.0
+    max_voltage_pulse_correlation: 0.9   # one sweep on a sagging battery cannot give k: sweep at several levels
+quadfly_motor_test:
+  ros__parameters:
+    max_pulse_us: 1300.0         # props off; a motor at 1300 µs spins clearly, and no higher
+    max_duration_s: 10.0
+    frame_rate_hz: 50.0
+    pause_s: 1.0
+    heartbeat_timeout_s: 5.0
