@@ -22,6 +22,7 @@ PACKAGES = ("quad_common", "quad_sosm_control", "quad_sim_node", "quad_bridge", 
 def workspace(tmp_path_factory):
     ws = tmp_path_factory.mktemp("ws")
     shutil.copytree(ROOT / "src", ws / "src", ignore=shutil.ignore_patterns("*.egg-info", "__pycache__"))
+    shutil.copytree(ROOT / "firmware", ws / "firmware", ignore=shutil.ignore_patterns("__pycache__"))
     colcon = Path(sys.executable).parent / "colcon"
     r = subprocess.run([str(colcon), "build", "--event-handlers", "console_direct-"], cwd=ws,
                        capture_output=True, text=True, timeout=240)
@@ -35,6 +36,8 @@ def test_every_package_is_installed_with_its_ament_index_marker(workspace):
         assert (workspace / "install" / pkg / "share" / pkg / "package.xml").exists()
     for launch in ("sim_flight.launch.py", "controller.launch.py"):
         assert (workspace / "install" / "quad_bringup" / "share" / "quad_bringup" / "launch" / launch).exists()
+    assert (workspace / "install" / "quad_sim_node" / "share" / "quad_sim_node" / "firmware" / "pwm_stage" /
+            "stage_core.py").exists()                      # the stage firmware the simulator runs
     for pkg, exe in (("quad_sim_node", "quad_sim"), ("quad_sosm_control", "sosm_controller"),
                      ("quad_bringup", "quadfly")):
         assert os.access(workspace / "install" / pkg / "lib" / pkg / exe, os.X_OK), exe

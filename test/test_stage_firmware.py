@@ -15,7 +15,8 @@ from helpers import ROOT
 from quad_bridge.mavlink_link import mavlink
 from quad_sim_node import fake_machine
 from quad_sim_node.pwm_stage import FIRMWARE_DIR
-from stage_helpers import KEY, OTHER_KEY, TS0, Gcs, ScriptedStage, stage_cfg
+from stage_helpers import (BAD_HEADERS, HOVER, KEY, OTHER_KEY, TS0, Gcs, ScriptedStage, armed_stage, bad_header_loss,
+                           flood_frames, flood_motors_off, stage_cfg)
 
 sys.path.append(str(FIRMWARE_DIR))
 import stage_config  # noqa: E402
@@ -23,8 +24,6 @@ import stage_mavlink as fw  # noqa: E402
 
 JS = ROOT / "test" / "js"
 FAKE_MACHINE = ROOT / "src" / "quad_sim_node" / "quad_sim_node" / "fake_machine.py"
-NODE_MODULES = ROOT / ".node" / "node_modules"
-HOVER = (1480, 1480, 1520, 1520)
 
 
 def node(script, *args, stdin=None):
@@ -286,15 +285,6 @@ def test_one_byte_stream_gives_identical_outputs_under_micropython_and_cpython(t
 
 
 # --- the stage's rules under attack (scripted clock and byte stream) ---------------------------------
-def armed_stage(**kw):
-    s = ScriptedStage(**kw)
-    g = Gcs()
-    s.step(rx=g.arm())
-    s.step(13333, g.pulses(HOVER))
-    assert s.state == "ACTIVE" and s.pulses() == list(HOVER)
-    return s, g
-
-
 def test_frames_for_another_vehicle_or_from_another_sender_are_not_obeyed_and_are_reported():
     s = ScriptedStage()
     g = Gcs()
@@ -367,37 +357,20 @@ def test_failsafe_timing_holds_across_the_ticks_wraparound():
     assert s.state == "FAILSAFE" and s.pulses() == [1000.0] * 4
 
 
-def flood_frames(n, rng):
-    """Forged, signed pulse frames with good CRCs (each costs the stage a SHA-256) and garbage."""
-    forger = Gcs(key=OTHER_KEY)
-    out = []
-    for k in range(n):
-        out.append(forger.pulses((2000,) * 4) if k % 4 else bytes(rng.randrange(256) for _ in range(68)))
-    return out
-
-
 @pytest.mark.parametrize("rx_bytes_per_step", [256, 4096])
 def test_a_flood_cannot_hold_off_the_motors_off_deadline(rx_bytes_per_step):
-    """1.5 s of flood, 10 times what a UDP link at 75 Hz carries, right after the last genuine frame.
-    Parsing costs the stage 10 µs a byte on its own clock (a pessimistic MicroPython figure), so the
-    flood really eats its time. Motors off must come at ramp_end_s after the last genuine frame plus
-    at most one loop step: the pause plus the cost of the bytes one step reads."""
+    """1.5 s of flood (~30 kB per ms offered: forged signed frames and garbage) right after the last
+    genuine frame. Parsing costs the stage 10 µs a byte on its own clock (a pessimistic MicroPython
+    figure), so the flood really eats its time. Motors off must come at ramp_end_s after the last
+    genuine frame plus at most one loop step: the pause plus the cost of the bytes one step reads."""
     cost = 10
     cfg = stage_cfg(rx_bytes_per_step=rx_bytes_per_step, uart_rxbuf_bytes=8192)
-    s, g = armed_stage(cfg=cfg, cost_us_per_byte=cost)
-    t_last = s.fw.last_rx_us
-    rng = random.Random(6)
-    burst = b"".join(flood_frames(500, rng))           # ~30 kB per ms offered
-    off_us = None
-    while s.fw.t_us - t_last < 1_500_000:
-        s.step(1000, burst)
-        if off_us is None and s.pulses() == [1000.0] * 4:
-            off_us = s.fw.t_us - t_last
-    step_bound_us = 1000 + rx_bytes_per_step * cost
-    assert off_us is not None and s.state == "FAILSAFE"
-    assert cfg["ramp_end_s"] * 1e6 <= off_us <= cfg["ramp_end_s"] * 1e6 + step_bound_us, off_us
-    assert s.fw.rejected_counts()["bad_signature"] > 100 and s.uart.overrun_bytes > 0
-    print(f"\nflood, {rx_bytes_per_step} B/step: motors off {off_us / 1e6:.4f} s after the last genuine frame")
+    r = flood_motors_off(cfg, cost)
+    step_bound_s = (1000 + rx_bytes_per_step * cost) / 1e6
+    assert r["state"] == "FAILSAFE" and r["longest_step_s"] <= step_bound_s + 1e-6
+    assert cfg["ramp_end_s"] <= r["motors_off_after_s"] <= cfg["ramp_end_s"] + step_bound_s, r
+    assert r["rejected"]["bad_signature"] > 100 and r["uart_overrun_bytes"] > 0
+    print(f"\nflood, {rx_bytes_per_step} B/step: motors off {r['motors_off_after_s']:.4f} s after the last genuine frame")
 
 
 def test_a_flood_over_a_real_udp_socket_cannot_hold_off_the_deadline():
@@ -434,53 +407,16 @@ def test_a_flood_over_a_real_udp_socket_cannot_hold_off_the_deadline():
     tx.close()
 
 
-def genuine_stream(n, g, bad_at, bad):
-    chunks = []
-    for k in range(n):
-        f = g.pulses((1100 + k, 1500, 1500, 1500))
-        chunks.append((bad if k == bad_at else b"") + f)
-    return chunks
-
-
-@pytest.mark.parametrize("header", [
-    bytes([0xFD, 0xFF, 0, 0, 0, 255, 190, 70, 0, 0]),            # length 255: no RC_CHANNELS_OVERRIDE is that long
-    bytes([0xFD, 38, 1, 0, 0, 255, 190, 70, 0, 0]),              # a plausible signed header: 63 bytes claimed
-])
-def test_one_bad_header_loses_no_genuine_frame(header):
+@pytest.mark.parametrize("name", list(BAD_HEADERS))
+def test_one_bad_header_loses_no_genuine_frame(name):
     """One injected 10-byte header before a genuine frame, in a 75 Hz stream of one frame per chunk.
-    Before (pymavlink's robust parser, what the stage used): frames lost. Now: none lost, and none
-    later than the next chunk."""
-    n, bad_at = 40, 10
-    g = Gcs()
-    chunks = genuine_stream(n, g, bad_at, header)
-    pym = mavlink.MAVLink(None)
-    pym.robust_parsing = True
-    got_before = [m.chan1_raw for c in chunks for m in (pym.parse_buffer(c) or []) if m.get_type() == "RC_CHANNELS_OVERRIDE"]
-    s = ScriptedStage()
-    s.step(rx=Gcs(ts=TS0 - 10 ** 6).arm())
-    got, late = [], 0
-    for k, c in enumerate(chunks):
-        before = s.fw.counters["pulse_frames"]
-        s.step(13333, c)
-        if s.fw.counters["pulse_frames"] == before:
-            late += 1
-        got.append(s.pulses()[0])
-    lost_before = n - len(got_before)
-    print(f"\nheader {header[:3].hex()}: genuine frames lost, pymavlink {lost_before}, stage {n - s.fw.counters['pulse_frames']}; "
-          f"late by one chunk: {late}")
-    assert s.fw.counters["pulse_frames"] == n
-    assert late <= 1
-    assert got[-1] == 1100 + n - 1
-
-
-def test_pymavlinks_parser_loses_frames_to_a_length_255_header():
-    """The 'before' figure of the test above, kept as a fact about the old link layer."""
-    chunks = genuine_stream(40, Gcs(), 10, bytes([0xFD, 0xFF, 0, 0, 0, 255, 190, 70, 0, 0]))
-    pym = mavlink.MAVLink(None)
-    pym.robust_parsing = True
-    got = [m for c in chunks for m in (pym.parse_buffer(c) or []) if m.get_type() == "RC_CHANNELS_OVERRIDE"]
-    assert len(got) < 40
-    print(f"\npymavlink lost {40 - len(got)} of 40 genuine frames to one length-255 header")
+    Before (pymavlink's robust parser, the stage's old link layer): frames lost (6 and 2 of 40 here).
+    Now: none lost, and none later than the next chunk."""
+    r = bad_header_loss(BAD_HEADERS[name])
+    print(f"\nheader {name}: genuine frames lost, pymavlink {r['lost_pymavlink']}, stage {r['lost_stage']}; "
+          f"a chunk late: {r['late_stage']}")
+    assert r["lost_stage"] == 0 and r["late_stage"] <= 1 and r["last_pulse_us"] == 1100 + r["frames"] - 1
+    assert r["lost_pymavlink"] > 0          # the 'before' figure: the defect this fixes was real
 
 
 def test_timesync_and_ping_are_answered_and_sys_status_carries_the_battery():

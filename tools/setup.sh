@@ -39,15 +39,27 @@ find_python312() {
 
 manifest_hash() {
   cd "$root"
-  cat requirements.lock tools/setup.sh src/*/setup.py src/*/setup.cfg src/*/package.xml 2>/dev/null \
-    | python_hash
+  cat requirements.lock tools/setup.sh src/*/setup.py src/*/setup.cfg src/*/package.xml \
+    .node/package.json .node/package-lock.json 2>/dev/null | python_hash
 }
 python_hash() { if command -v sha256sum >/dev/null 2>&1; then sha256sum | cut -d' ' -f1; else shasum -a 256 | cut -d' ' -f1; fi; }
 
 want="$(manifest_hash)"
-if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && is_py312 "$venv/bin/python"; then
+node_ready() { [ -d "$root/.node/node_modules/@micropython/micropython-webassembly-pyscript" ] && [ -d "$root/.node/node_modules/node-mavlink" ]; }
+if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && is_py312 "$venv/bin/python" \
+   && node_ready; then
   exit 0
 fi
+
+# The tests' second implementations in node: MicroPython 1.27 (WebAssembly) runs the stage firmware,
+# node-mavlink decodes and signs MAVLink 2. Exact versions from .node/package-lock.json (npm ci).
+if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then
+  log "node and npm are needed (the tests run the firmware under MicroPython-wasm and check MAVLink with"
+  log "node-mavlink): apt-get install nodejs npm   (Node.js >= 18)"
+  exit 1
+fi
+log "installing the node test dependencies (.node/package-lock.json)"
+(cd "$root/.node" && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
 
 if ! [ -x "$venv/bin/python" ] || ! is_py312 "$venv/bin/python"; then
   if ! py="$(find_python312)"; then

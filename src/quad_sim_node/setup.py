@@ -1,6 +1,13 @@
+import glob
+import os
+
 from setuptools import find_packages, setup
 
 package_name = 'quad_sim_node'
+# The onboard stage firmware (top-level firmware/pwm_stage) runs inside the simulator: installed with the
+# package into share/quad_sim_node/firmware/pwm_stage, where quad_sim_node.pwm_stage finds it.
+_here = os.path.dirname(os.path.abspath(__file__))
+firmware = sorted(os.path.relpath(f, _here) for f in glob.glob(os.path.join(_here, '..', '..', 'firmware', 'pwm_stage', '*.py')))
 
 setup(
     name=package_name,
@@ -9,7 +16,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-    ],
+    ] + ([('share/' + package_name + '/firmware/pwm_stage', firmware)] if firmware else []),
     # Runtime dependencies are declared in package.xml (ROS convention) and pinned for the venv
     # in requirements.lock; setuptools must not fetch them on its own.
     install_requires=['setuptools'],

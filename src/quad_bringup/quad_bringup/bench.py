@@ -113,7 +113,7 @@ def bench_bridge(n: int = 5000) -> dict:
     import numpy as np
 
     from quad_bridge.bridge import Bridge
-    from quad_bridge.mavlink_link import Endpoint, UdpTransport, mavlink
+    from quad_bridge.mavlink_link import Endpoint, UdpTransport
 
     from . import config
 
@@ -134,12 +134,10 @@ def bench_bridge(n: int = 5000) -> dict:
                 b.on_command(4.14 + 0.001 * (k % 7), (0.01, -0.02, 0.001), now, now)
                 lat.append(time.perf_counter() - t0)
                 if k % 200 == 0:
-                    rx.read()
-            rx.read()
-            probe = (mavlink.MAVLink_rc_channels_override_message(1, 1, 1500, 1500, 1500, 1500, 0, 0, 0, 0)
-                     if encoding == "pwm" else
-                     mavlink.MAVLink_set_actuator_control_target_message(1, 0, 0, 0, [0.1, 0.1, 0.1, 0.5] + [0.0] * 4))
-            frame = len(ep.encode(probe))
+                    rx.read(1 << 20)
+            rx.read(1 << 20)
+            # What the bridge really sent (targets set), not a hand-built probe.
+            frame = ep.stats.frame_bytes["RC_CHANNELS_OVERRIDE" if encoding == "pwm" else "SET_ACTUATOR_CONTROL_TARGET"]
             hb = 21 + (13 if signed else 0)
             lat_us = np.array(lat) * 1e6
             res["rows"].append({"encoding": encoding, "signed": signed, "frame_bytes": frame,

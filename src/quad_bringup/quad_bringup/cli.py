@@ -185,6 +185,10 @@ def _bench(args) -> int:
         print(Path(args.out, "results.md").read_text())
         print(f"results.json, results.md and plots in {args.out}/", file=sys.stderr)
         return 0
+    elif args.bench_cmd == "stage":
+        from .stage_bench import bench_stage, print_stage
+        res = bench_stage(args.cost_us_per_byte)
+        print_stage(res)
     elif args.bench_cmd == "bag":
         res = bench.bench_bag(args.messages)
         bench.print_bag(res)
@@ -308,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_bench)
     s = bsub.add_parser("bridge", help="command-in to bytes-on-the-wire latency of the bridge; link budget")
     s.add_argument("--commands", type=int, default=5000)
+    s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("stage", help="the stage firmware under attack: motors-off time under a flood, frames lost to "
+                        "one bad header; its step time under CPython")
+    s.add_argument("--cost-us-per-byte", type=float, default=10.0, help="parse cost charged on the stage's clock "
+                   "[µs/B] (MicroPython on an RP2040: a few µs; 10 is pessimistic)")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID")
