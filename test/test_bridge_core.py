@@ -128,24 +128,6 @@ def test_verifier_accepts_good_rejects_unsigned_replayed_and_forged():
     assert v.check(signed_frame(KEY, now + 20)) is None
 
 
-def test_a_forged_future_timestamp_locks_out_pymavlink_but_not_the_verifier():
-    """The independent oracle is pymavlink itself: its receive path advances the stream timestamp
-    before it checks the signature (DESIGN §5), so one forged frame from the far future makes it
-    refuse the genuine stream; ours verifies first."""
-    now = mavlink_time_10us()
-    forged = signed_frame(bytes([7]) * 32, now + 10 ** 12)          # wrong key, far future
-    genuine = signed_frame(KEY, now + 5)
-    pym = mavlink.MAVLink(None)
-    pym.signing.secret_key = KEY
-    with pytest.raises(mavlink.MAVError):
-        pym.decode(bytearray(forged))
-    with pytest.raises(mavlink.MAVError):
-        pym.decode(bytearray(genuine))                               # locked out
-    v = SignatureVerifier(KEY)
-    assert v.check(forged) == "bad_signature"
-    assert v.check(genuine) is None                                  # not locked out
-
-
 # --- the bridge's rules, over a real UDP socket pair -----------------------------------------------
 class Pair:
     def __init__(self, bridge_params=BP, require_signed=True):

@@ -124,9 +124,15 @@ def test_our_frames_are_byte_for_byte_pymavlinks_and_each_parses_the_others(sign
                 assert fw.Verifier(KEY).check(f) is None
 
 
-def test_a_forged_future_timestamp_locks_out_pymavlink_but_not_the_stage():
+def test_a_forged_future_timestamp_locks_out_pymavlink_but_neither_the_stage_nor_the_bridge():
     """pymavlink advances a stream's timestamp before it checks the signature (DESIGN §5): one forged
-    frame from the far future makes it refuse the genuine stream. The stage verifies first."""
+    frame from the far future makes it refuse the genuine stream. The stage and the bridge's receive
+    side (quad_bridge.mavlink_link.SignatureVerifier) verify first."""
+    from quad_bridge.mavlink_link import SignatureVerifier, mavlink_time_10us
+    now = mavlink_time_10us()
+    bridge_side = SignatureVerifier(KEY)
+    assert bridge_side.check(Gcs(key=OTHER_KEY, ts=now + 10 ** 12).pulses(HOVER)) == "bad_signature"
+    assert bridge_side.check(Gcs(ts=now + 5).pulses(HOVER)) is None
     forged = Gcs(key=OTHER_KEY, ts=TS0 + 10 ** 12).pulses((2000,) * 4)
     genuine = Gcs(ts=TS0 + 5).pulses(HOVER)
     pym = mavlink.MAVLink(None)

@@ -260,6 +260,35 @@ def test_firmware_install_runs_mpremote_and_refuses_a_board_that_would_not_pair(
     assert not log.exists()
 
 
+def test_the_kill_input_at_power_up_keeps_the_stage_off_for_maintenance(tmp_path, monkeypatch):
+    """The board's main() with the files of an install: kill asserted at boot -> no watchdog, no PWM,
+    back to the REPL; released -> the stage starts (stopped here by the fake UART raising)."""
+    from quad_sim_node import fake_machine
+    from quad_sim_node.pwm_stage import stage_board
+    board = firmware_install.load_board_params(CONFIG / "pwm_stage.yaml")
+    key = tmp_path / "link.key"
+    write_key_file(key, KEY)
+    firmware_install.prepare(tmp_path, board, key)
+    monkeypatch.chdir(tmp_path)
+    fb = fake_machine.FakeBoard()
+    fb.pins[15] = 0                                         # switch closed at power-up
+    assert stage_board.main(fb, fake_machine.Clock(0)) is None
+    assert fb.wdt is None and fb.pwms == {}
+    fb = fake_machine.FakeBoard()
+
+    class Stop(Exception):
+        pass
+
+    def stop(_):
+        raise Stop()
+    clock = fake_machine.Clock(0)
+    clock.sleep_us = stop                                   # the first pause after the first step
+    with pytest.raises(Stop):
+        stage_board.main(fb, clock)
+    assert fb.wdt is not None and fb.wdt.feeds == 1 and len(fb.pwms) == 4
+    assert all(p.duty_ns() == 1_000_000 for p in fb.pwms.values())     # the except path: minimum pulses
+
+
 def test_board_and_simulator_stage_sections_have_the_firmwares_keys():
     board = firmware_install.load_board_params(CONFIG / "pwm_stage.yaml")
     sim = sim_params().stage

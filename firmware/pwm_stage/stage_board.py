@@ -63,8 +63,23 @@ def load(open_file):
     return cfg, key
 
 
+def maintenance(machine, cfg):
+    """The kill input asserted at power-up: the stage does not start (no PWM signal, no watchdog), so
+    that mpremote can reach the REPL to reinstall. (The RP2040's watchdog cannot be stopped: a running
+    stage interrupted from USB resets the board within watchdog_timeout_s.)"""
+    if not cfg["kill_input"]:
+        return False
+    low = cfg["kill_active_low"]
+    pin = machine.Pin(pins.KILL, machine.Pin.IN, machine.Pin.PULL_UP if low else machine.Pin.PULL_DOWN)
+    return pin.value() == (0 if low else 1)
+
+
 def main(machine, clock):
     cfg, key = load(open)
+    cfg = stage_config.check(cfg)
+    if maintenance(machine, cfg):
+        print("pwm_stage: kill input asserted at power-up: maintenance, the stage is not running")
+        return None
     stage = build(machine, clock, cfg, key)
     pause_us = int(stage.cfg["loop_period_s"] * 1000000 + 0.5)
     try:
