@@ -296,3 +296,10 @@ def test_board_and_simulator_stage_sections_have_the_firmwares_keys():
     for f in dataclasses.fields(sim):
         assert f.name in dataclasses.asdict(board)
     assert os.path.exists(FIRMWARE_DIR / "main.py")
+
+
+def test_the_shipped_tool_settings_build_their_parameter_sets():
+    from quad_bringup.cli import _tools_params
+    cal = _tools_params(calibration.CalibrationParams, "quadfly_calibrate", CONFIG / "vehicle_tools.yaml")
+    mt = _tools_params(motor_test.MotorTestParams, "quadfly_motor_test", CONFIG / "vehicle_tools.yaml")
+    assert cal.min_points_per_motor >= 4 and mt.max_pulse_us <= 1600.0
