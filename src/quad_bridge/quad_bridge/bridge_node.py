@@ -93,6 +93,10 @@ class BridgeNode(Node):
               "commands_sent": str(b.counters.sent), "stale_dropped": str(b.counters.stale_dropped),
               "busy_dropped": str(b.counters.busy_dropped + st.dropped_busy), "saturated": str(b.counters.saturated),
               "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures)}
+        kv.update({"stage_state": str(b.stage_state), "battery_v": "" if b.battery_voltage_v is None else
+                   f"{b.battery_voltage_v:.3f}", "thrust_voltage_factor": f"{b.map.voltage_factor(b.battery_voltage_v):.4f}"})
+        for r, n in b.stage_errors.items():
+            kv[f"stage_errors_{r}"] = str(n)
         for r, n in st.rejected.items():
             kv[f"rejected_{r}"] = str(n)
         self.pub_diag.publish(diagnostics(f"{self.get_name()}: link", p.transport, level, msg, kv,
