@@ -30,3 +30,12 @@ print("\n".join(sorted(rows, key=str.lower)))
 PY
 } > "$root/requirements.lock"
 echo "wrote $root/requirements.lock"
+# The optional extra, resolved against the main pins (only what it adds is written).
+grep -v '^#' "$root/requirements.lock" | grep -v '\[' > "$tmp/constraints.txt"
+"$tmp/venv/bin/python" -m pip install -q -r "$root/requirements-dask.in" -c "$tmp/constraints.txt" --report "$tmp/dask.json"
+{
+  echo "# Exact pins of requirements-dask.in and what it adds to requirements.lock, for Python 3.12 (cp312)."
+  echo "# Regenerate with tools/lock.sh; tools/setup.sh installs exactly this."
+  "$tmp/venv/bin/python" -c "import json, sys; r = json.load(open(sys.argv[1])); print('\n'.join(sorted((i['metadata']['name'] + '==' + i['metadata']['version'] for i in r['install']), key=str.lower)))" "$tmp/dask.json"
+} > "$root/requirements-dask.lock"
+echo "wrote $root/requirements-dask.lock"

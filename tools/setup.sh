@@ -39,7 +39,7 @@ find_python312() {
 
 manifest_hash() {
   cd "$root"
-  cat requirements.lock tools/setup.sh src/*/setup.py src/*/setup.cfg src/*/package.xml 2>/dev/null \
+  cat requirements.lock requirements-dask.lock tools/setup.sh src/*/setup.py src/*/setup.cfg src/*/package.xml 2>/dev/null \
     | python_hash
 }
 python_hash() { if command -v sha256sum >/dev/null 2>&1; then sha256sum | cut -d' ' -f1; else shasum -a 256 | cut -d' ' -f1; fi; }
@@ -71,6 +71,8 @@ quiet_pip() { "${pip[@]}" "$@" 2> >(grep -v "is ignored: it is neither a file no
 log "installing pinned requirements (requirements.lock)"
 quiet_pip install "pip==26.3"
 quiet_pip install -r "$root/requirements.lock"
+# The optional distributed engine (quad_batch[dask]): CI tests campaigns on a real local Dask cluster.
+quiet_pip install -r "$root/requirements-dask.lock"
 log "installing workspace packages (editable)"
 pkgs=()
 for p in "$root"/src/*/setup.py; do pkgs+=(-e "$(dirname "$p")"); done
