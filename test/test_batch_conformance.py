@@ -205,3 +205,28 @@ def test_a_parameter_the_kernel_does_not_know_stops_the_engine():
     p = WithPredictor(**{f.name: getattr(tr.params, f.name) for f in dataclasses.fields(TrackingParams)})
     with pytest.raises(ConfigError, match="predictor_delay_s"):
         pack_controller(TrackingSosm(tr.gains, p))
+
+
+def test_the_numpy_alternative_is_the_scalar_plant():
+    """The vectorised plant that `quadfly bench sim` measures against the kernel flies the scalar
+    RigidBodyPlant + MotorSet (take-off from the ground, then free flight), to rounding."""
+    from quad_batch.numpy_plant import NumpyPlants
+    from quad_sim_node.motors import MotorSet
+    from quad_sim_node.rigid_body import RigidBodyPlant
+    rng = np.random.default_rng(3)
+    w = [world(vehicle={"mass_kg": m}) for m in (0.35, 0.422, 0.5)]
+    sims = [(RigidBodyPlant(x.vehicle, x.plant_dt_s), MotorSet(x.motors)) for x in w]
+    k = 1.0 - math.exp(-WORLD.plant_dt_s / WORLD.motors.time_constant_s)
+    npp = NumpyPlants([x.vehicle.mass_kg for x in w], [x.vehicle.inertia for x in w],
+                      [x.motors.allocation() for x in w], [k] * 3, WORLD.vehicle.gravity_mps2, WORLD.plant_dt_s)
+    for step in range(600):
+        cmd = 1.4 + 0.3 * rng.normal(size=(4, 3)) if step > 50 else np.zeros((4, 3))
+        for i, (plant, motors) in enumerate(sims):
+            motors.set_commands(list(cmd[:, i]))
+            motors.step(plant.dt_s)
+            thrust, torque = motors.wrench()
+            plant.step(thrust, torque)
+        npp.step(cmd)
+    truth = np.array([[*p.state.pos_w, *p.state.vel_w, *p.state.q_wb, *p.state.omega_b] for p, _ in sims])
+    assert truth[:, 2].min() > 0.05                       # all three took off
+    assert np.max(np.abs(npp.x.T - truth)) < 1e-12

@@ -300,7 +300,7 @@ def cross(a0, a1, a2, b0, b1, b2):
 
 
 # ================================ plant (quad_sim_node.rigid_body) ==============================
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _deriv(x, W, thrust, t0, t1, t2, f0, f1, f2, out):
     vx, vy, vz = x[3], x[4], x[5]
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
@@ -330,7 +330,7 @@ def _deriv(x, W, thrust, t0, t1, t2, f0, f1, f2, out):
     out[12] = W[ji + 6] * rx + W[ji + 7] * ry + W[ji + 8] * rz
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_step(x, W, on_ground, thrust_n, tq0, tq1, tq2, f0, f1, f2, d0, d1, d2, k, tmp):
     """RigidBodyPlant.step without the clock (the caller advances t); returns on_ground.
     k: (4, 13) stage derivatives, tmp: (13,) stage state."""
@@ -817,7 +817,7 @@ def _capture(W, t, x, queue, qn, qhead, mt, gnext, state):
     return qn + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _release(t, queue, qhead, qn, rel, nrel):
     """MocapSensor.released(t): move the due samples to rel; returns (nrel, qhead, qn)."""
     cap = queue.shape[0]

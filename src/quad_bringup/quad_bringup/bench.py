@@ -1,9 +1,11 @@
 """Speed benchmarks (`quadfly bench ...`). Timings live here, never in tests."""
 from __future__ import annotations
 
+import math
 import platform
-from pathlib import Path
+import sys
 import time
+from pathlib import Path
 
 from quad_sim_node.rigid_body import PlantState, RigidBodyPlant
 from quad_sosm_control import frames
@@ -24,9 +26,141 @@ def _per_call_us(fn, n: int, repeat: int = 5) -> float:
     return best / n * 1e6
 
 
-def bench_sim(sim_seconds: float = 20.0) -> dict:
-    """The 1 kHz closed loop (plant + controller + frame conversions + logging) of the paper's
-    regulation, and each core's step on its own."""
+BATCH_SIZES = (1, 100, 1000, 10000)
+
+
+def _bench_world():
+    """The world of `quadfly bench control` (what a campaign flies), its controllers and scenario settings."""
+    import dataclasses
+
+    from . import config
+    from .control_bench import controllers, load
+    d = config.config_dir()
+    b, world = load(d / "control_bench.yaml", d)
+    world = dataclasses.replace(world, command_timeout_s=b.hold_command_timeout_s)
+    return b, world, controllers(d / "control_bench.yaml", d / "controller_tracking_75hz.yaml",
+                                 d / "controller_flight_75hz.yaml")
+
+
+def _batch(ctrl, world, scenario, n: int):
+    import dataclasses
+
+    from quad_batch.engine import pack
+    from quad_batch.spec import FlightSpec, nominal_mixer
+    return pack([FlightSpec(ctrl, dataclasses.replace(world, mocap=dataclasses.replace(world.mocap, seed=i)), scenario,
+                            nominal_mixer(world)) for i in range(1, n + 1)])
+
+
+def _timed_batch(batch) -> tuple[float, float]:
+    """(vehicle-steps per wall s, wall s) of flying the batch in this process (best of 3 for small ones)."""
+    from quad_batch import kernel as K
+    from quad_batch.engine import fly_batch
+    best = math.inf
+    for _ in range(3 if batch.plant_steps < 2e6 else 1):
+        t0 = time.perf_counter()
+        m, _ = fly_batch(batch)
+        best = min(best, time.perf_counter() - t0)
+    return float(m[:, K.M_STEPS].sum()) / best, best
+
+
+def bench_batch(sizes=BATCH_SIZES, steps_per_size: float = 1e7, progress: bool = True) -> dict:
+    """The batched engine, one process (one core): N vehicles of the control bench's world (75 Hz mocap
+    with latency, noise, 30 ms motors, priority mixer) flying the 0.3 Hz circle in tracking mode at
+    1 kHz RK4, N = 1 ... 10 000 (flight length ~ steps_per_size / N, 1-10 s); each law at N = 1000; the
+    one-vehicle closed loop of `closed_loop_1khz_sim_s_per_wall_s` (paper mode at 1 kHz with the paper's
+    gains and mocap at 1 kHz); and the numpy-vectorised plant + motors alone for the same N."""
+    import dataclasses
+
+    import numpy as np
+
+    from quad_batch.engine import warm_up
+    from quad_batch.numpy_plant import NumpyPlants
+    from quad_batch.spec import ScenarioSpec
+    from quad_sosm_control.baselines import PaperSosm
+    from quad_sosm_control.trajectories import Circle, Step
+
+    from . import config
+
+    def say(msg):
+        if progress:
+            print(f"[bench sim] {msg}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    warm_up()
+    say(f"kernel ready in {time.perf_counter() - t0:.1f} s (compiled, or loaded from numba's cache)")
+    b, world, ctrls = _bench_world()
+    s0 = tuple(b.start_enu_m)
+    r = b.circle_radius_m
+
+    def circle(seconds):
+        return ScenarioSpec("circle_0.3hz", Circle((s0[0] - r, s0[1], s0[2]), r, 0.3, 1 / 0.3), 1.0, seconds - 1.0,
+                            1 / 0.3, b.crash_error_m)
+    res: dict = {"batched_vehicle_steps_per_s": {}, "batched_ns_per_vehicle_step": {},
+                 "numpy_plant_vehicle_steps_per_s": {}, "batched_vehicle_steps_per_s_by_law_n1000": {}}
+    for n in sizes:
+        seconds = min(10.0, max(2.0, steps_per_size / n / 1000.0))
+        rate, wall = _timed_batch(_batch(ctrls["sosm_tracking"], world, circle(seconds), n))
+        res["batched_vehicle_steps_per_s"][str(n)] = rate
+        res["batched_ns_per_vehicle_step"][str(n)] = 1e9 / rate
+        say(f"N = {n:6d}, {seconds:.0f} s flights: {rate:.3g} vehicle-steps/s ({wall:.2f} s wall)")
+    for name, c in ctrls.items():
+        rate, _ = _timed_batch(_batch(c, world, circle(10.0), 1000))
+        res["batched_vehicle_steps_per_s_by_law_n1000"][name] = rate
+        say(f"N = 1000, {name}: {rate:.3g} vehicle-steps/s")
+    d = config.config_dir()
+    # the paper's regulation step (0.1, 0.1, 0.5) m from a hover, its gains need 1 kHz and no actuator lag
+    paper_world = dataclasses.replace(world, mocap=dataclasses.replace(world.mocap, rate_hz=1000.0, latency_s=0.0,
+                                                                       jitter_s=0.0),
+                                      motors=dataclasses.replace(world.motors, time_constant_s=0.0))
+    reg = ScenarioSpec("step", Step(s0, (0.1, 0.1, 0.5)), 0.0, 20.0, 0.0, b.crash_error_m)
+    one = _batch(PaperSosm(config.load_gains(d / "paper_gains_1khz.yaml")), paper_world, reg, 1)
+    rate, wall = _timed_batch(one)
+    res["closed_loop_1khz_sim_s_per_wall_s"] = 20.0 / wall
+    say(f"one vehicle, paper mode at 1 kHz: {20.0 / wall:.0f} simulated s per wall s")
+    m = world.motors
+    k = 1.0 - math.exp(-world.plant_dt_s / m.time_constant_s)
+    for n in sizes:
+        plants = NumpyPlants([world.vehicle.mass_kg] * n, [world.vehicle.inertia] * n, [m.allocation()] * n,
+                             [k] * n, world.vehicle.gravity_mps2, world.plant_dt_s)
+        cmd = np.full((4, n), world.vehicle.mass_kg * world.vehicle.gravity_mps2 / 4 * 1.01)
+        steps = max(20, int(min(2000, 2e6 / n)))
+        t1 = time.perf_counter()
+        for _ in range(steps):
+            plants.step(cmd)
+        rate = n * steps / (time.perf_counter() - t1)
+        res["numpy_plant_vehicle_steps_per_s"][str(n)] = rate
+        say(f"numpy plant + motors only, N = {n:6d}: {rate:.3g} vehicle-steps/s")
+    return res
+
+
+def plot_batch(res: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    n = [int(k) for k in res["batched_vehicle_steps_per_s"]]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    a1.loglog(n, list(res["batched_vehicle_steps_per_s"].values()), "o-", label="batched engine (numba): plant + "
+              "motors + mocap + tracking SOSM")
+    a1.loglog(n, list(res["numpy_plant_vehicle_steps_per_s"].values()), "s--", label="numpy vectorised: plant + motors only")
+    a1.axhline(3e6, color="k", lw=0.8, ls=":", label="target at N = 1000: 3e6")
+    a1.set_xlabel("vehicles N")
+    a1.set_ylabel("vehicle-steps per wall s (one core)")
+    a1.grid(alpha=0.3, which="both")
+    a1.legend(fontsize=8)
+    a2.semilogx(n, list(res["batched_ns_per_vehicle_step"].values()), "o-")
+    a2.set_ylim(bottom=0)
+    a2.set_xlabel("vehicles N")
+    a2.set_ylabel("ns per vehicle-step (1 ms RK4 step, controller at 75 Hz)")
+    a2.grid(alpha=0.3, which="both")
+    fig.suptitle(f"quadfly bench sim: scaling of the batched engine ({res.get('machine', '')}, one process)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def bench_sim(sim_seconds: float = 20.0, batch: bool = True, progress: bool = True) -> dict:
+    """The scalar 1 kHz closed loop (plant + controller + frame conversions + logging) of the paper's
+    regulation and each core's step on its own; then the batched engine (``bench_batch``)."""
     setup = PaperSetup.load()
     veh, dt = setup.sim.vehicle, setup.sim.plant_dt_s
     ref = HoldReference(frames.vec_i_from_enu(setup.scenarios.regulation.target_enu_m))
@@ -41,17 +175,29 @@ def bench_sim(sim_seconds: float = 20.0) -> dict:
     r = ref.at(0.0)
     ctrl_us = _per_call_us(lambda: ctrl.step(meas, r, 0.001), 20000)
     plant_us = _per_call_us(lambda: plant.step(4.2, (0.001, -0.002, 0.0005)), 20000)
-    return {"python": platform.python_version(), "machine": platform.machine(),
-            "closed_loop_1khz_sim_s_per_wall_s": loop_rate, "controller_step_us": ctrl_us,
-            "plant_rk4_step_us": plant_us, "sim_seconds": float(tr.t_s[-1])}
+    res = {"python": platform.python_version(), "machine": platform.machine(),
+           "scalar_closed_loop_1khz_sim_s_per_wall_s": loop_rate, "controller_step_us": ctrl_us,
+           "plant_rk4_step_us": plant_us, "sim_seconds": float(tr.t_s[-1])}
+    if batch:
+        res.update(bench_batch(progress=progress))
+    return res
 
 
 def print_sim(res: dict) -> None:
     print(f"quadfly bench sim  (Python {res['python']}, {res['machine']})")
-    print(f"  closed loop at 1 kHz, {res['sim_seconds']:.0f} s simulated: "
-          f"{res['closed_loop_1khz_sim_s_per_wall_s']:.1f} simulated s per wall s")
+    print(f"  scalar cores, closed loop at 1 kHz, {res['sim_seconds']:.0f} s simulated: "
+          f"{res['scalar_closed_loop_1khz_sim_s_per_wall_s']:.1f} simulated s per wall s")
     print(f"  controller step (eqs. 7-20, 38, 44): {res['controller_step_us']:.2f} µs")
     print(f"  plant RK4 step (1 ms):               {res['plant_rk4_step_us']:.2f} µs")
+    if "batched_vehicle_steps_per_s" in res:
+        print(f"  batched engine, one vehicle, paper mode at 1 kHz: "
+              f"{res['closed_loop_1khz_sim_s_per_wall_s']:.0f} simulated s per wall s")
+        print("  batched engine (one core), tracking mode on the 0.3 Hz circle, vehicle-steps per wall s:")
+        for n, v in res["batched_vehicle_steps_per_s"].items():
+            print(f"    N = {int(n):6d}: {v:.3g}  ({res['batched_ns_per_vehicle_step'][n]:.0f} ns per vehicle-step); "
+                  f"numpy plant + motors alone {res['numpy_plant_vehicle_steps_per_s'][n]:.3g}")
+        print("  at N = 1000 per law: " + ", ".join(
+            f"{k} {v:.3g}" for k, v in res["batched_vehicle_steps_per_s_by_law_n1000"].items()))
 
 
 def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:

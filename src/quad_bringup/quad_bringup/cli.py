@@ -108,8 +108,11 @@ def _bench(args) -> int:
         res = bench.bench_ros(args.samples, not args.no_mission)
         bench.print_ros(res)
     else:
-        res = bench.bench_sim(args.seconds)
+        res = bench.bench_sim(args.seconds, not args.no_batch, not args.quiet)
         bench.print_sim(res)
+        if args.out and "batched_vehicle_steps_per_s" in res:
+            bench.plot_batch(res, Path(args.out) / "scaling.png")
+            print(f"scaling.png in {args.out}/", file=sys.stderr)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
     return 0
@@ -185,8 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     pb = sub.add_parser("bench", help="benchmarks (speed; not tests)")
     bsub = pb.add_subparsers(dest="bench_cmd", required=True)
-    s = bsub.add_parser("sim", help="simulated s per wall s of the 1 kHz loop, µs per controller step")
-    s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds (default 20)")
+    s = bsub.add_parser("sim", help="simulated s per wall s of the 1 kHz loop, µs per core step; the batched "
+                        "engine's vehicle-steps per s for N = 1 ... 10 000")
+    s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds of the scalar loop (default 20)")
+    s.add_argument("--no-batch", action="store_true", help="only the scalar cores, not the batched engine")
+    s.add_argument("--out", help="write the batched engine's scaling curve (scaling.png) into this directory")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("bridge", help="command-in to bytes-on-the-wire latency of the bridge; link budget")
