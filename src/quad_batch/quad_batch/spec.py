@@ -125,10 +125,9 @@ def pack_controller(ctrl) -> tuple[int, np.ndarray]:
 
 
 # ---- the world ------------------------------------------------------------------------------
-def queue_capacity(world: SimParams) -> int:
+def queue_capacity(latency_s: float, jitter_s: float, rate_hz: float) -> int:
     """Samples in flight at most: the latency plus the largest jitter (3σ) over a period, and spare."""
-    m = world.mocap
-    return int(math.ceil((m.latency_s + 3.0 * m.jitter_s) * m.rate_hz)) + 3
+    return int(math.ceil((latency_s + 3.0 * jitter_s) * rate_hz)) + 3
 
 
 def pack_world(spec: FlightSpec) -> np.ndarray:
@@ -171,7 +170,7 @@ def pack_world(spec: FlightSpec) -> np.ndarray:
     row[K.W_T0] = sc.settle_s
     row[K.W_T_END] = sc.settle_s + sc.duration_s
     row[K.W_HOVER] = v.mass_kg * v.gravity_mps2
-    row[K.W_QUEUE] = queue_capacity(w)
+    row[K.W_QUEUE] = queue_capacity(mc.latency_s, mc.jitter_s, mc.rate_hz)
     return row
 
 

@@ -2,10 +2,11 @@
 
     quadfly fly --out DIR                 sim + controller nodes over DDS, the standard mission
     quadfly gains check                   stability margins of a gain set at a rate/latency/lag
+    quadfly gains certify                 Monte Carlo certification of a controller file (batched engine)
     quadfly paper regulation --out DIR    Sec. III-B, figures + metrics.json
     quadfly paper loop --out DIR          Sec. III-C, figures + metrics.json
     quadfly paper notes                   the measurements quoted in docs/paper-notes.md
-    quadfly bench sim                     speed of the 1 kHz closed loop and of each core step
+    quadfly bench sim                     speed of the 1 kHz closed loop, each core step, the batched engine
     quadfly bag info|salvage|rerun|plot   flight data (quad_flight_data.cli)
 """
 from __future__ import annotations
@@ -90,6 +91,26 @@ def _gains(args) -> int:
     return 0 if res["stable"] else 1
 
 
+def _certify(args) -> int:
+    from . import certify
+    setup = certify.Setup.load(args.controller, args.sim, args.certify, args.law)
+    out = Path(args.out)
+    if args.replay is not None:
+        e = certify.replay(setup, args.replay, out)
+        print(json.dumps(e, indent=1))
+        print(f"flight.json, trajectory.png, sim.yaml and controller.yaml in {out}/replay-{args.replay}/; fly it "
+              f"through the nodes with:\n  {e['fly']}", file=sys.stderr)
+        return 0 if e["passed"] else 1
+    if args.samples is None:
+        raise ConfigError("gains certify: give --samples N (or --replay SEED)")
+    res = certify.certify(setup, args.samples, out, args.workers, args.scheduler, not args.quiet)
+    certify.main_print(res)
+    r = res["run"]
+    print(f"{args.samples} flights in {r['fly_s']:.1f} s on {r['engine']} ({r['workers']} workers), "
+          f"{r['wall_s']:.1f} s in all; results.json, results.md and plots in {out}/", file=sys.stderr)
+    return 0
+
+
 def _bench(args) -> int:
     from . import bench
     if args.bench_cmd == "bridge":
@@ -168,6 +189,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--sim", help="params file with the motor geometry (default config/sim_flight.yaml)")
     s.add_argument("--json", help="also write the result to this file")
     s.set_defaults(func=_gains)
+
+    s = gsub.add_parser("certify", help="Monte Carlo certification on the batched engine: N flights with the vehicle, "
+                        "motors and motion capture drawn from config/certify.yaml")
+    s.add_argument("--controller", required=True, help="the controller file: a sosm_controller file (its mode), or a "
+                   "file with a lee_se3 / cascaded_pid section (config/control_bench.yaml, with --law)")
+    s.add_argument("--law", choices=("auto", "sosm", "lee_se3", "cascaded_pid"), default="auto",
+                   help="which section of --controller (auto: the only one there)")
+    s.add_argument("--samples", type=int, help="number of flights (seeds first_seed .. first_seed + N - 1)")
+    s.add_argument("--out", required=True, help="output directory: results.json, results.md, plots")
+    s.add_argument("--certify", help="scenarios and distributions (default config/certify.yaml)")
+    s.add_argument("--sim", action="append", help="params file(s) of quad_sim: the world around the draws "
+                   "(default config/paper_vehicle.yaml + config/sim_flight.yaml)")
+    s.add_argument("--workers", type=int, help="local process pool size (default: the number of cores; 1: this "
+                   "process)")
+    s.add_argument("--scheduler", help="fly on a Dask distributed cluster: the scheduler's address (tcp://host:port)")
+    s.add_argument("--replay", type=int, metavar="SEED", help="fly one flight alone; writes its params files for "
+                   "quadfly fly")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_certify)
 
     pp = sub.add_parser("paper", help="reproduce the paper's simulations (Sec. III)")
     psub = pp.add_subparsers(dest="paper_cmd", required=True)
