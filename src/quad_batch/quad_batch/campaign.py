@@ -48,17 +48,16 @@ class InProcess:
 
 
 class LocalPool:
-    """``workers`` processes. Forked where the OS can (they inherit the kernel ``warm_up`` compiled or
-    loaded here: no start-up cost; this process has no threads yet), else spawned (a fresh interpreter
-    each, which loads the kernel from numba's on-disk cache that ``warm_up`` filled)."""
+    """``workers`` processes, spawned: a fresh interpreter each, which loads the kernel from numba's
+    on-disk cache that ``warm_up`` filled here first (~1 s a worker). Not forked: numpy's BLAS threads
+    make every process multi-threaded, and a forked child of a threaded process can deadlock."""
 
     name = "process-pool"
 
     def __init__(self, workers: int):
         self.workers = workers
         warm_up()
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method), initializer=warm_up)
+        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=warm_up)
 
     def map(self, tasks):
         futures = {self._pool.submit(fly_chunk, t): i for i, t in enumerate(tasks)}
@@ -109,7 +108,8 @@ def make_engine(workers: int | None = None, scheduler: str | None = None):
 class Progress:
     """Flights done, rate and ETA on stderr: one line rewritten on a terminal, else a line every ~2 s."""
 
-    def __init__(self, total: int, label: str, enabled: bool = True, stream=sys.stderr):
+    def __init__(self, total: int, label: str, enabled: bool = True, stream=None):
+        stream = stream or sys.stderr
         self.total, self.label, self.enabled, self.stream = total, label, enabled, stream
         self.t0 = time.monotonic()
         self.done = 0
