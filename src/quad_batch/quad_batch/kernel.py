@@ -490,13 +490,17 @@ def _sosm_reset(ks):
         ks[i] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _measurement_i(s):
+    """The sample's position, velocity (ENU -> I) and body rate (FLU -> A), as frames does."""
+    return s[0], -s[1], -s[2], s[3], -s[4], -s[5], s[10], -s[11], -s[12]
+
+
 @njit(cache=True)
 def paper_step(C, ks, s, tg, dt):
     """baselines.PaperSosm.step: (thrust, torque FLU)."""
-    p0, p1, p2 = s[0], -s[1], -s[2]
-    v0, v1, v2 = s[3], -s[4], -s[5]
+    p0, p1, p2, v0, v1, v2, w1, w2, w3 = _measurement_i(s)
     q = q_ia_from_enu_flu(s[6], s[7], s[8], s[9])
-    w1, w2, w3 = s[10], -s[11], -s[12]
     if tg[17] != 0.0:
         qd = q_ia_from_enu_flu(tg[18], tg[19], tg[20], tg[21])
         out = sosm_step(C, ks, p0, p1, p2, v0, v1, v2, q[0], q[1], q[2], q[3], w1, w2, w3,
@@ -520,10 +524,8 @@ def _tracking_axis(C, ks, s, tg, i, dt):
 @njit(cache=True)
 def tracking_step(C, ks, s, tg, dt):
     """tracking.TrackingSosm.step: (thrust, torque FLU)."""
-    p0, p1, p2 = s[0], -s[1], -s[2]
-    v0, v1, v2 = s[3], -s[4], -s[5]
+    p0, p1, p2, v0, v1, v2, w1, w2, w3 = _measurement_i(s)
     q = q_ia_from_enu_flu(s[6], s[7], s[8], s[9])
-    w1, w2, w3 = s[10], -s[11], -s[12]
     if tg[17] != 0.0:
         qde = (tg[18], tg[19], tg[20], tg[21])
         wd = (tg[22], tg[23], tg[24])

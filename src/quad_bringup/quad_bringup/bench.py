@@ -52,15 +52,18 @@ def _batch(ctrl, world, scenario, n: int):
 
 
 def _timed_batch(batch) -> tuple[float, float]:
-    """(vehicle-steps per wall s, wall s) of flying the batch in this process (best of 3 for small ones)."""
+    """(vehicle-steps per second, wall s) of flying the batch in this process, best of 3 for small ones.
+    The second is this process's CPU second: on an idle core the wall second, and on a shared machine
+    (this VM runs several engineers' suites at once) the figure that does not depend on their load."""
     from quad_batch import kernel as K
     from quad_batch.engine import fly_batch
-    best = math.inf
+    best, wall = math.inf, math.inf
     for _ in range(3 if batch.plant_steps < 2e6 else 1):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         m, _ = fly_batch(batch)
-        best = min(best, time.perf_counter() - t0)
-    return float(m[:, K.M_STEPS].sum()) / best, best
+        best = min(best, time.process_time() - c0)
+        wall = min(wall, time.perf_counter() - t0)
+    return float(m[:, K.M_STEPS].sum()) / best, wall
 
 
 def bench_batch(sizes=BATCH_SIZES, steps_per_size: float = 1e7, progress: bool = True) -> dict:
@@ -114,8 +117,8 @@ def bench_batch(sizes=BATCH_SIZES, steps_per_size: float = 1e7, progress: bool =
     reg = ScenarioSpec("step", Step(s0, (0.1, 0.1, 0.5)), 0.0, 20.0, 0.0, b.crash_error_m)
     one = _batch(PaperSosm(config.load_gains(d / "paper_gains_1khz.yaml")), paper_world, reg, 1)
     rate, wall = _timed_batch(one)
-    res["closed_loop_1khz_sim_s_per_wall_s"] = 20.0 / wall
-    say(f"one vehicle, paper mode at 1 kHz: {20.0 / wall:.0f} simulated s per wall s")
+    res["closed_loop_1khz_sim_s_per_wall_s"] = rate / 1000.0          # 1000 plant steps per simulated s
+    say(f"one vehicle, paper mode at 1 kHz: {rate / 1000.0:.0f} simulated s per CPU s ({20.0 / wall:.0f} per wall s)")
     m = world.motors
     k = 1.0 - math.exp(-world.plant_dt_s / m.time_constant_s)
     for n in sizes:
@@ -123,10 +126,10 @@ def bench_batch(sizes=BATCH_SIZES, steps_per_size: float = 1e7, progress: bool =
                              [k] * n, world.vehicle.gravity_mps2, world.plant_dt_s)
         cmd = np.full((4, n), world.vehicle.mass_kg * world.vehicle.gravity_mps2 / 4 * 1.01)
         steps = max(20, int(min(2000, 2e6 / n)))
-        t1 = time.perf_counter()
+        c1 = time.process_time()
         for _ in range(steps):
             plants.step(cmd)
-        rate = n * steps / (time.perf_counter() - t1)
+        rate = n * steps / (time.process_time() - c1)
         res["numpy_plant_vehicle_steps_per_s"][str(n)] = rate
         say(f"numpy plant + motors only, N = {n:6d}: {rate:.3g} vehicle-steps/s")
     return res
@@ -143,13 +146,14 @@ def plot_batch(res: dict, path: Path) -> None:
     a1.loglog(n, list(res["numpy_plant_vehicle_steps_per_s"].values()), "s--", label="numpy vectorised: plant + motors only")
     a1.axhline(3e6, color="k", lw=0.8, ls=":", label="target at N = 1000: 3e6")
     a1.set_xlabel("vehicles N")
-    a1.set_ylabel("vehicle-steps per wall s (one core)")
+    a1.set_ylabel("vehicle-steps per CPU s (one core)")
     a1.grid(alpha=0.3, which="both")
     a1.legend(fontsize=8)
     a2.semilogx(n, list(res["batched_ns_per_vehicle_step"].values()), "o-")
     a2.set_ylim(bottom=0)
     a2.set_xlabel("vehicles N")
-    a2.set_ylabel("ns per vehicle-step (1 ms RK4 step, controller at 75 Hz)")
+    a2.set_ylabel("ns per vehicle-step")
+    a2.set_title("1 ms RK4 step + motors + mocap, controller at 75 Hz", fontsize=9)
     a2.grid(alpha=0.3, which="both")
     fig.suptitle(f"quadfly bench sim: scaling of the batched engine ({res.get('machine', '')}, one process)")
     fig.tight_layout()
@@ -191,8 +195,8 @@ def print_sim(res: dict) -> None:
     print(f"  plant RK4 step (1 ms):               {res['plant_rk4_step_us']:.2f} µs")
     if "batched_vehicle_steps_per_s" in res:
         print(f"  batched engine, one vehicle, paper mode at 1 kHz: "
-              f"{res['closed_loop_1khz_sim_s_per_wall_s']:.0f} simulated s per wall s")
-        print("  batched engine (one core), tracking mode on the 0.3 Hz circle, vehicle-steps per wall s:")
+              f"{res['closed_loop_1khz_sim_s_per_wall_s']:.0f} simulated s per (CPU) s")
+        print("  batched engine (one core), tracking mode on the 0.3 Hz circle, vehicle-steps per CPU s:")
         for n, v in res["batched_vehicle_steps_per_s"].items():
             print(f"    N = {int(n):6d}: {v:.3g}  ({res['batched_ns_per_vehicle_step'][n]:.0f} ns per vehicle-step); "
                   f"numpy plant + motors alone {res['numpy_plant_vehicle_steps_per_s'][n]:.3g}")

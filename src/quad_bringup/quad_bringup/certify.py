@@ -285,12 +285,22 @@ def entry(cp: CertifyParams, seed: int, inputs: dict, metrics_row: np.ndarray) -
 
 
 # ---- the campaign ---------------------------------------------------------------------------
+def _shown(path: Path) -> str:
+    """A file as results name it: relative to the current directory when it is below it."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd()))
+    except ValueError:
+        return str(p)
+
+
 @dataclass
 class Setup:
     cp: CertifyParams
     ctrl: object
     base: SimNodeParams
     files: dict
+    controller_file: Path
 
     @staticmethod
     def load(controller_file, sim_files=None, certify_file=None, law: str = "auto") -> "Setup":
@@ -299,8 +309,8 @@ class Setup:
         certify_file = Path(certify_file or d / "certify.yaml")
         controller_file = Path(controller_file)
         return Setup(load_certify(certify_file), load_controller(controller_file, law), config.load_sim_node(sim_files),
-                     {"controller": str(controller_file), "law": law, "sim": [str(f) for f in sim_files],
-                      "certify": str(certify_file)})
+                     {"controller": _shown(controller_file), "law": law, "sim": [_shown(f) for f in sim_files],
+                      "certify": _shown(certify_file)}, controller_file)
 
     @property
     def world(self) -> SimParams:
@@ -392,7 +402,7 @@ def replay(setup: Setup, seed: int, out: Path) -> dict:
     d.mkdir(parents=True, exist_ok=True)
     (d / "flight.json").write_text(json.dumps(e, indent=1) + "\n")
     write_sim_file(setup, spec, inputs, d / "sim.yaml")
-    shutil.copyfile(setup.files["controller"], d / "controller.yaml")
+    shutil.copyfile(setup.controller_file, d / "controller.yaml")
     trajectory_plot(e, tr[0], d / "trajectory.png")
     e["files"] = {"sim": str(d / "sim.yaml"), "controller": str(d / "controller.yaml")}
     e["fly"] = f"./quadfly fly --sim {d / 'sim.yaml'} --controller {d / 'controller.yaml'} --out {d / 'fly'}"
