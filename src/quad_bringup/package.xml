@@ -12,6 +12,7 @@
   <exec_depend>quad_sim_node</exec_depend>
   <exec_depend>quad_bridge</exec_depend>
   <exec_depend>quad_flight_data</exec_depend>
+  <exec_depend>quad_batch</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
