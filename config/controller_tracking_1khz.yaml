@@ -60,6 +60,29 @@ sosm_controller:
       thrust_min_n: 0.0
       thrust_max_n: 12.0
       torque_max_nm: [0.5, 0.5, 0.1]
+    # Safety layer (quad_sosm_control/safety.py; README "Flight states, failsafe and safety").
+    safety:
+      require_vehicle_link: true        # real vehicle and HIL: the bridge's vehicle_state must agree (controller_sim.yaml: false)
+      vehicle_state_max_age_s: 0.5      # the bridge publishes it at 10 Hz
+      stage_heartbeat_max_age_s: 2.5    # the stage beats at 1 Hz
+      battery_min_v: 10.5               # 3S LiPo, 3.5 V a cell (checked only when the stage reports it)
+      arena_min_enu_m: [-2.0, -2.0, -0.3]   # soft geofence, REP 103 world: setpoints outside are refused,
+      arena_max_enu_m: [2.0, 2.0, 2.5]      #   a vehicle that crosses it holds at the boundary
+      fence_land_margin_m: 0.3          # this far beyond it: land
+      fence_off_margin_m: 0.6           # this far beyond it: motors off
+      fence_rearm_m: 0.05
+      arm_tilt_max_rad: 0.26            # 15 deg
+      takeoff_abort_s: 2.0              # not 5 cm up 2 s after take-off began: motors off
+      touchdown_thrust_fraction: 0.95
+      crash_tilt_max_rad: 1.3           # 74 deg for 0.3 s (above tracking.tilt_max_rad 1.2)
+      crash_tilt_hold_s: 0.3
+      crash_rate_max_rps: 10.0          # for 0.1 s
+      crash_rate_hold_s: 0.1
+      crash_saturation_hold_s: 1.0      # roll/pitch torque at torque_max_nm for 1 s
+      impact_decel_mps2: 50.0           # above thrust_max_n / m + g = 38 m/s^2
+      impact_speed_min_mps: 1.0         # a landing touches down at 0.4 m/s
+      acrobatics: false                 # true to fly trajectory.type paper_loop (flips)
+      acrobatics_recovery_s: 1.0
     trajectory:
       type: none                        # none | hover | waypoints | circle | helix | paper_loop
       hover_enu_m: [0.0, 0.0, 1.0]

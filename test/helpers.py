@@ -7,7 +7,8 @@ from quad_bringup import config
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 SIM_FILES = [CONFIG / "paper_vehicle.yaml", CONFIG / "sim_flight.yaml"]
-CTRL_FILES = [CONFIG / "controller_flight_75hz.yaml"]
+# The simulator is flown without a bridge: no vehicle link to require (config/controller_sim.yaml).
+CTRL_FILES = [CONFIG / "controller_flight_75hz.yaml", CONFIG / "controller_sim.yaml"]
 
 
 def sim_params(**mocap):

@@ -10,6 +10,7 @@ from helpers import ctrl_params, mission_params, sim_params
 from quad_bringup.flight_offline import OfflineFlight
 from quad_sosm_control import quaternion as qt
 from quad_sosm_control.mocap_input import MocapInput, PoseIn, TwistIn
+from quad_sosm_control.safety import Check
 from quad_sosm_control.setpoints import Circle, Ramp, Sampled
 from quad_sosm_control.supervisor import Failsafe, FlightState, Supervisor
 
@@ -82,27 +83,32 @@ def sup():
     return Supervisor(ctrl_params().supervisor)
 
 
-def test_arming_needs_fresh_mocap_and_the_ground_and_says_why():
+def test_arming_and_take_off_follow_the_states_and_name_every_failing_interlock():
+    """The interlock rows themselves are tested in test_safety.py; here the supervisor's use of them."""
     s = sup()
-    assert s.request_arm(0.0, math.inf, None) == (False, "no motion capture received yet")
-    assert s.request_arm(0.0, 0.42, 0.0) == (False, "no motion capture for 0.42 s")
-    assert s.request_arm(0.0, 0.01, 0.8) == (False, "not on the ground (height 0.80 m)")
-    assert s.request_arm(0.0, 0.01, 0.0) == (True, "armed")
-    assert s.request_arm(0.0, 0.01, 0.0) == (False, "already ARMED")
+    bad = [Check("mocap_fresh", False, "no motion capture for 0.42 s"), Check("upright", True, "tilt 1.0°"),
+           Check("on_ground", False, "height 0.800 m above the ground (tolerance ±0.05 m)")]
+    assert s.request_arm(0.0, bad) == (False, "mocap_fresh: no motion capture for 0.42 s; "
+                                              "on_ground: height 0.800 m above the ground (tolerance ±0.05 m)")
+    assert s.state is FlightState.DISARMED
+    assert s.request_takeoff(0.0, []) == (False, "DISARMED: take-off needs ARMED")
+    assert s.request_arm(0.0, [Check("upright", True, "tilt 1.0°")]) == (True, "armed")
+    assert s.request_arm(0.0, []) == (False, "already ARMED")
     assert s.request_land(0.0)[0] is False
-    assert s.request_takeoff(0.0, 0.01)[0] and s.state is FlightState.TAKING_OFF
+    assert s.request_takeoff(0.0, [Check("stage_armed", False, "wait")]) == (False, "stage_armed: wait")
+    assert s.request_takeoff(0.0, [])[0] and s.state is FlightState.TAKING_OFF
     assert s.request_disarm(0.0) == (False, "TAKING_OFF: in the air, use land or emergency_stop")
     s.emergency_stop(1.0)
     assert s.state is FlightState.EMERGENCY
-    assert s.request_arm(1.0, 0.01, 0.0) == (False, "in EMERGENCY: disarm first")
+    assert s.request_arm(1.0, []) == (False, "in EMERGENCY: disarm first")
     assert s.request_disarm(1.0) == (True, "disarmed")
 
 
 def test_watchdog_stages_follow_the_configured_limits():
     s = sup()
     p = s.params
-    s.request_arm(0.0, 0.0, 0.0)
-    s.request_takeoff(0.0, 0.0)
+    s.request_arm(0.0, [])
+    s.request_takeoff(0.0, [])
     s.takeoff_complete(1.0)
     stages = {}
     for k in range(400):
@@ -118,15 +124,15 @@ def test_watchdog_stages_follow_the_configured_limits():
 
 def test_watchdog_cuts_motors_at_once_when_the_last_height_was_on_the_ground():
     s = sup()
-    s.request_arm(0.0, 0.0, 0.0)
-    s.request_takeoff(0.0, 0.0)
+    s.request_arm(0.0, [])
+    s.request_takeoff(0.0, [])
     assert s.watchdog(1.0, s.params.level_after_s + 0.01, 0.01) is Failsafe.MOTORS_OFF
 
 
 def test_fresh_mocap_ends_the_failsafe():
     s = sup()
-    s.request_arm(0.0, 0.0, 0.0)
-    s.request_takeoff(0.0, 0.0)
+    s.request_arm(0.0, [])
+    s.request_takeoff(0.0, [])
     s.watchdog(1.0, 0.3, 1.0)
     assert s.failsafe is Failsafe.LEVEL_HOLD
     s.watchdog(1.1, 0.01, 1.0)

@@ -116,7 +116,8 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
     g = ProcessGroup(tmp_path / "logs", ros_env(domain))
     g.start(NodeSpec("quad_sim", "quad_sim", [CONFIG / "paper_vehicle.yaml", CONFIG / "sim_flight.yaml"],
                      {"mocap.outage_start_s": "30.0", "mocap.outage_duration_s": "1000.0"}))
-    g.start(NodeSpec("sosm_controller", "sosm_controller", [CONFIG / "controller_flight_75hz.yaml"],
+    g.start(NodeSpec("sosm_controller", "sosm_controller", [CONFIG / "controller_flight_75hz.yaml",
+                                                           CONFIG / "controller_sim.yaml"],
                      {"use_sim_time": "true"}))
     probe = Probe(domain, use_sim_time=True)
     try:

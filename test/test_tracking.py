@@ -24,7 +24,7 @@ from quad_sosm_control.tracking import TrackingSosm
 from quad_sosm_control.trajectories import Circle, FigureEight, Phase
 
 G = 9.81
-TRACKING = config.load_controller([CONFIG / "controller_tracking_75hz.yaml"])
+TRACKING = config.load_controller([CONFIG / "controller_tracking_75hz.yaml", CONFIG / "controller_sim.yaml"])  # no bridge
 BENCH = CONFIG / "control_bench.yaml"
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 

@@ -22,5 +22,6 @@ def generate_launch_description():
                          PathJoinSubstitution([cfg, "sim_flight.yaml"])]),
         Node(package="quad_sosm_control", executable="sosm_controller", name="sosm_controller", output="screen",
              parameters=[PathJoinSubstitution([cfg, "controller_flight_75hz.yaml"]),
+                         PathJoinSubstitution([cfg, "controller_sim.yaml"]),      # no bridge: no vehicle link
                          {"use_sim_time": LaunchConfiguration("use_sim_time")}]),
     ])

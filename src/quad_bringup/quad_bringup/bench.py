@@ -72,7 +72,8 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     res: dict = {"python": platform.python_version(), "machine": platform.machine()}
     with tempfile.TemporaryDirectory() as tmp:
         group = ProcessGroup(Path(tmp) / "logs", env)
-        group.start(NodeSpec("sosm_controller", "sosm_controller", [d / "controller_flight_75hz.yaml"]))
+        group.start(NodeSpec("sosm_controller", "sosm_controller",
+                             [d / "controller_flight_75hz.yaml", d / "controller_sim.yaml"]))
         from .bringup_node import LatencyProbe, ros_init, ros_shutdown
         ros_init()
         probe = LatencyProbe("quad", 75.0)

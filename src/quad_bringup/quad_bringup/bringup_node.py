@@ -28,6 +28,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
 
+from quad_sosm_control.safety import VehicleState
+
 from .mission import Action, Mission
 
 SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
@@ -122,7 +124,9 @@ class LatencyProbe(Node):
 
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
-                 controller_node: str = "sosm_controller", use_sim_time: bool = True):
+                 controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
+        """``expect_vehicle``: a bridge flies the vehicle (HIL): take off only once its vehicle_state
+        says the stage has acknowledged ARM."""
         super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.mission = mission
         self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
@@ -141,6 +145,9 @@ class MissionNode(Node):
         self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.expect_vehicle = expect_vehicle
+        self.vehicle: VehicleState | None = None
+        self.create_subscription(String, "vehicle_state", self._on_vehicle, LATCHED_QOS)
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
@@ -164,6 +171,17 @@ class MissionNode(Node):
     def _on_diag(self, m: DiagnosticArray) -> None:
         for st in m.status:
             self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def _on_vehicle(self, m: String) -> None:
+        try:
+            self.vehicle = VehicleState.from_json(m.data)
+        except ValueError:
+            pass        # the controller counts and refuses it; the mission then waits
+
+    @property
+    def vehicle_ready(self) -> bool:
+        v = self.vehicle
+        return not self.expect_vehicle or (v is not None and bool(v.stage_armed) and not v.arm_ack_pending)
 
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = stamp_to_s(m.header.stamp)
@@ -252,7 +270,7 @@ class MissionNode(Node):
             # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
             # here is not enough: its own subscription may not be matched yet).
             mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
-            for a in self.mission.step(now, self.state, self.truth, mocap_ok):
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok, self.vehicle_ready):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name

@@ -123,6 +123,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     if hil is not None:
         d = config.config_dir()
         sim_files = list(sim_files) + [d / "sim_hil.yaml"]
+    else:       # no bridge: no vehicle link for the controller's interlocks to require
+        ctrl_files = list(ctrl_files) + [config.config_dir() / "controller_sim.yaml"]
     # Validate every file before anything starts: a bad value is reported here, by file and name.
     sim_p = config.load_sim_node(sim_files) if hil is None else None
     if hil is not None:
@@ -171,7 +173,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         from .bringup_node import MissionNode, ros_init   # after the environment is set: the domain is read at init
         ros_init()
         ros_started = True
-        node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep)
+        node = MissionNode(mission, sim_p.rigid_body, use_sim_time=lockstep, expect_vehicle=hil is not None)
         base = f"/vrpn_mocap/{sim_p.rigid_body}"
         why = node.wait_ready(60.0, (f"{base}/pose", f"{base}/twist", "/command_wrench") if record else ())
         dead = {n: c for n, c in group.dead().items() if n != "recorder"}

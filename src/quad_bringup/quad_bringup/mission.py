@@ -91,9 +91,12 @@ class Mission:
         if not ok and self.failed is None:
             self.failed = f"{action.kind} refused: {reason}"
 
-    def step(self, now: float, state: str, pos_enu: Vec3, mocap_ok: bool = True) -> list[Action]:
+    def step(self, now: float, state: str, pos_enu: Vec3, mocap_ok: bool = True,
+             vehicle_ready: bool = True) -> list[Action]:
         """``state``: the controller's flight state; ``pos_enu``: ground truth; ``mocap_ok``: motion
-        capture reaches the controller (the mission arms only then)."""
+        capture reaches the controller (the mission arms only then); ``vehicle_ready``: the vehicle's
+        stage has acknowledged ARM (the controller refuses a take-off before; always true without a
+        bridge)."""
         if self.done or self.failed:
             return []
         p = self.p
@@ -111,7 +114,7 @@ class Mission:
             self._begin("arm", now)
             return [Action("arm")]
         if st == "armed":
-            if state == "ARMED":
+            if state == "ARMED" and vehicle_ready:
                 self._stage, self._t_stage = "takeoff", now
                 self._takeoff_xy = (pos_enu[0], pos_enu[1])
                 self._begin("takeoff", now)

@@ -11,13 +11,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from quad_common.config import Validated, param
+from quad_common.config import ConfigError, Validated, param
 from quad_common.stamps import stamp_to_s
 
 from . import frames
 from .gains import SosmGains
 from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, TwistIn
 from .quaternion import Vec3
+from .safety import (FENCE_LAND, FENCE_OFF, FENCE_SOFT, Check, CrashDetector, Fence, SafetyParams, VehicleState,
+                     interlocks)
 from .setpoints import Hold, Ramp, Sampled, Setpoint, TrajectoryParams, make_builtin
 from .control_api import AttitudeTarget, State, Target
 from .flatness import FlatPoint
@@ -40,10 +42,66 @@ class ControllerParams(Validated):
     gains: SosmGains
     tracking: TrackingParams
     supervisor: SupervisorParams
+    safety: SafetyParams
     trajectory: TrajectoryParams
     watchdog_period_s: float = param("period of the motion-capture watchdog timer", "s", lo=0.001, hi=0.5)
     diagnostics_period_s: float = param("period of /diagnostics", "s", lo=0.05, hi=60.0)
     publish_internal_signals: bool = param("publish S_q, σ, q_e, τ_a, τ_p and the reference for plots")
+
+    def _validate(self) -> None:
+        """The safety limits against the rest of the set: each would otherwise trip, or never trip, in
+        normal flight."""
+        s, sup, g = self.safety, self.supervisor, self.gains
+
+        def fail(name: str, value, why: str):
+            raise ConfigError(f"ControllerParams.{name} = {value!r}: {why}")
+        lo_z, hi_z = s.arena_min_enu_m[2], s.arena_max_enu_m[2]
+        if not lo_z <= sup.ground_height_m < sup.ground_height_m + sup.takeoff_height_m <= hi_z:
+            fail("safety.arena_max_enu_m", s.arena_max_enu_m, f"the ground ({sup.ground_height_m} m) and the take-off "
+                 f"height ({sup.ground_height_m + sup.takeoff_height_m} m) must lie within the arena's z range")
+        a_max = sup.thrust_max_n / g.mass_kg + g.gravity_mps2
+        if s.impact_decel_mps2 <= a_max:
+            fail("safety.impact_decel_mps2", s.impact_decel_mps2, f"must exceed what the motors can do, "
+                 f"supervisor.thrust_max_n / m + g = {a_max:.1f} m/s², or flying trips it")
+        if self.mode == "tracking" and s.crash_tilt_max_rad <= self.tracking.tilt_max_rad:
+            fail("safety.crash_tilt_max_rad", s.crash_tilt_max_rad,
+                 f"must exceed the tilt tracking mode may command, tracking.tilt_max_rad = {self.tracking.tilt_max_rad}")
+        if self.trajectory.type == "paper_loop" and not s.acrobatics:
+            fail("trajectory.type", "paper_loop", "commands flips: needs safety.acrobatics true (the crash "
+                 "detector's tilt and rate limits are suspended while it commands the attitude)")
+        # The start of the paper's loop is wherever take-off ended (inside the arena): its heights are checked here.
+        mid = tuple((a + b) / 2 for a, b in zip(s.arena_min_enu_m, s.arena_max_enu_m))
+        extent = builtin_extent(self.trajectory, mid)
+        why = extent and Fence(s).refuse(*extent, f"the built-in {self.trajectory.type}")
+        if why:
+            fail("trajectory.type", self.trajectory.type, why)
+
+
+def builtin_extent(p: TrajectoryParams, start_enu: Vec3) -> tuple[Vec3, Vec3] | None:
+    """The box the built-in trajectory ``p.type`` stays in when started at ``start_enu`` (None for
+    'none'); only the paper's loop depends on the start (its x, y; its heights are absolute)."""
+    inf = math.inf
+    if p.type == "hover":
+        return p.hover_enu_m, p.hover_enu_m
+    if p.type == "waypoints":
+        w = p.waypoints_enu_m
+        pts = [w[i:i + 3] for i in range(0, len(w), 3)]
+        return tuple(min(q[k] for q in pts) for k in range(3)), tuple(max(q[k] for q in pts) for k in range(3))
+    if p.type in ("circle", "helix"):
+        c, r = p.circle_center_enu_m, p.circle_radius_m
+        climb = p.helix_climb_mps if p.type == "helix" else 0.0
+        if climb == 0.0:
+            dz = 0.0
+        elif p.circle_revolutions == 0.0:
+            dz = math.copysign(inf, climb)      # a helix flown forever climbs without end
+        else:
+            dz = climb * (p.circle_revolutions * p.circle_period_s + p.circle_period_s / 2)
+        return (c[0] - r, c[1] - r, c[2] + min(0.0, dz)), (c[0] + r, c[1] + r, c[2] + max(0.0, dz))
+    if p.type == "paper_loop":
+        lp = p.paper_loop
+        z = (lp.rise_height_m, lp.recover_height_m)       # absolute heights (references.py)
+        return (start_enu[0], start_enu[1], min(z)), (start_enu[0], start_enu[1], max(z))
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,6 +136,16 @@ class FlightCore:
         self.saturated = 0
         self.non_finite_outputs = 0
         self.refused_setpoints = 0
+        # safety layer (safety.py)
+        self.fence = Fence(params.safety)
+        self.crash = CrashDetector(params.safety)
+        self.vehicle: VehicleState | None = None     # the bridge's vehicle_state, newest
+        self._vehicle_killed = False
+        self._fence_armed = True                       # the next soft-boundary crossing holds
+        self._takeoff_from: tuple[float, float] | None = None   # (stamp, z) where the take-off began
+        self._takeoff_rise_m = 0.0
+        self._last_thrust_n = math.inf                 # the last control command's thrust (touchdown)
+        self._rp_saturated = False                     # the last control command's roll/pitch torque clipped
 
     # --- parameters -------------------------------------------------------------------------
     def set_params(self, params: ControllerParams) -> None:
@@ -85,6 +153,8 @@ class FlightCore:
         self.params = params
         self.input.params = params.input
         self.supervisor.params = params.supervisor
+        self.fence = Fence(params.safety)
+        self.crash.p = params.safety
         self.sosm.set_gains(params.gains)
         if self.tracker is not None:
             self.tracker.gains, self.tracker.params = params.gains, params.tracking
@@ -113,30 +183,45 @@ class FlightCore:
         return self._source_name
 
     # --- requests ---------------------------------------------------------------------------
+    def preflight(self, now_s: float, takeoff: bool = False) -> list[Check]:
+        """Every arming interlock (and with ``takeoff`` the take-off ones) as (name, ok, detail) rows."""
+        p, last = self.params, self.input.last
+        sup = p.supervisor
+        return interlocks(p.safety, sup.ground_height_m, sup.landed_height_m, sup.arm_mocap_max_age_s, now_s,
+                          None if last is None else last.pos_enu, None if last is None else last.q_enu_flu,
+                          self.mocap_age_s(now_s), self.vehicle, takeoff)
+
     def arm(self, now_s: float) -> tuple[bool, str]:
-        return self.supervisor.request_arm(now_s, self.mocap_age_s(now_s), self._last_z())
+        res = self.supervisor.request_arm(now_s, self.preflight(now_s))
+        if res[0]:
+            self.crash.reset()
+        return res
 
     def disarm(self, now_s: float) -> tuple[bool, str]:
         return self.supervisor.request_disarm(now_s)
 
     def takeoff(self, now_s: float) -> tuple[bool, str]:
-        ok, why = self.supervisor.request_takeoff(now_s, self.mocap_age_s(now_s))
+        ok, why = self.supervisor.request_takeoff(now_s, self.preflight(now_s, takeoff=True))
         if ok:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
             self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
+            self._takeoff_from, self._takeoff_rise_m = (self.input.last.stamp_s, z), 0.0
         return ok, why
 
     def land(self, now_s: float) -> tuple[bool, str]:
         ok, why = self.supervisor.request_land(now_s)
         if ok:
-            p = self.params.supervisor
-            x, y, z = self.input.last.pos_enu
-            self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m),
-                             p.landing_speed_mps), self.input.last.stamp_s)
+            self._start_landing(self.input.last)
         return ok, why
+
+    def _start_landing(self, st: MocapState) -> None:
+        p = self.params.supervisor
+        x, y, z = st.pos_enu
+        self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m), p.landing_speed_mps),
+                    st.stamp_s)
 
     def emergency_stop(self, now_s: float) -> tuple[tuple[bool, str], Command]:
         res = self.supervisor.emergency_stop(now_s)
@@ -149,6 +234,10 @@ class FlightCore:
         if not all(math.isfinite(v) for v in pos_enu):
             self.refused_setpoints += 1
             return False, "non-finite setpoint"
+        why = self.fence.refuse(pos_enu, pos_enu, "the setpoint")
+        if why is not None:
+            self.refused_setpoints += 1
+            return False, why
         self._start(Hold(pos_enu), now_s)
         return True, "ok"
 
@@ -156,6 +245,10 @@ class FlightCore:
         if self.state is not FlightState.FLYING:
             self.refused_setpoints += 1
             return False, f"{self.state.value}: trajectories are taken in FLYING"
+        why = self.fence.refuse(*traj.extent(), "the trajectory")
+        if why is not None:
+            self.refused_setpoints += 1
+            return False, why
         self._start(traj, start_s)
         return True, "ok"
 
@@ -192,6 +285,9 @@ class FlightCore:
             return False, "trajectory.type is none"
         if self.state is not FlightState.FLYING:
             return False, f"{self.state.value}: trajectories are taken in FLYING"
+        why = self.fence.refuse(*builtin_extent(self.params.trajectory, self.input.last.pos_enu), f"the {src.name}")
+        if why is not None:
+            return False, why
         self._start(src, now_s)
         return True, f"started {src.name}"
 
@@ -203,6 +299,23 @@ class FlightCore:
     def on_twist(self, twist: TwistIn, now_s: float) -> Command | None:
         st = self.input.on_twist(twist)
         return None if st is None else self._on_state(st, now_s)
+
+    def on_vehicle_state(self, vs: VehicleState, now_s: float) -> Command | None:
+        """The bridge's view of the vehicle: kept for the interlocks; a new kill, or a stage that
+        reports disarmed while airborne, makes the controller agree (EMERGENCY, motors off)."""
+        self.vehicle = vs
+        new_kill, self._vehicle_killed = vs.killed and not self._vehicle_killed, vs.killed
+        sup = self.supervisor
+        if sup.state in (FlightState.DISARMED, FlightState.EMERGENCY):
+            return None
+        if new_kill or (vs.killed and sup.state in AIRBORNE):
+            sup.safety_stop(now_s, "the bridge's ~/kill stopped the motors")
+        elif (self.params.safety.require_vehicle_link and sup.state in AIRBORNE and vs.stage_armed is False
+              and not vs.arm_ack_pending):
+            sup.safety_stop(now_s, f"the vehicle's stage reports disarmed (stage state {vs.stage_state})")
+        else:
+            return None
+        return self._zero(now_s, "off")
 
     def tick(self, now_s: float) -> Command | None:
         """Watchdog: the failsafe command to publish now, or None while poses flow."""
@@ -230,6 +343,14 @@ class FlightCore:
             # the SOSM restarted (t0, σ = 0). Holding "where it is found" instead turned a 0.15 s
             # mocap stall during take-off into a vehicle that declared FLYING at 0.25 m (HIL test).
             self._reset_law()
+        if sup.state is FlightState.ARMED or sup.state in AIRBORNE:
+            sp = self._source.at(st.stamp_s - self._source_t0) if sup.state in AIRBORNE else None
+            why = self.crash.update(st.stamp_s, st.dt_s, st.vel_enu, st.q_enu_flu, st.omega_flu, self._rp_saturated,
+                                    sp is not None and not sp.position_control)
+            if why is None and sup.state in AIRBORNE:
+                why = self._fence_and_takeoff(st)
+            if why is not None:
+                sup.safety_stop(st.stamp_s, why)
         if sup.state not in AIRBORNE:
             return self._zero(st.stamp_s, "idle" if sup.state is FlightState.ARMED else "off")
 
@@ -246,8 +367,15 @@ class FlightCore:
                 self._start(src if src is not None else Hold(sp.pos_enu), st.stamp_s)
                 sp = self._source.at(0.0)
         elif sup.state is FlightState.LANDING:
+            p = self.params
+            g = p.gains
             speed = math.sqrt(sum(v * v for v in st.vel_enu))
-            if sup.update_landing(st.stamp_s, st.pos_enu[2], speed, sp.done):
+            # Touchdown: thrust below hover, no descent, and the descending reference already below the
+            # vehicle (what holds it up is the ground; a thrust-map error in hover does not satisfy this).
+            touchdown = (self._last_thrust_n < p.safety.touchdown_thrust_fraction * g.mass_kg * g.gravity_mps2
+                         and speed < p.supervisor.landed_speed_mps
+                         and st.pos_enu[2] - sp.pos_enu[2] > p.supervisor.landed_height_m)
+            if sup.update_landing(st.stamp_s, touchdown):
                 return self._zero(st.stamp_s, "off")
         self.last_setpoint = sp
 
@@ -271,6 +399,33 @@ class FlightCore:
             return self._zero(st.stamp_s, "off")
         return self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
 
+    def _fence_and_takeoff(self, st: MocapState) -> str | None:
+        """Geofence stages and the take-off abort, airborne; returns a reason to stop the motors, and
+        otherwise applies the hold or the landing itself."""
+        sup, p = self.supervisor, self.params.safety
+        stage, where = self.fence.stage(st.pos_enu)
+        if stage == FENCE_OFF:
+            return f"fence: {where}: motors off"
+        if stage == FENCE_LAND and sup.state in (FlightState.TAKING_OFF, FlightState.FLYING):
+            sup.fence_land(st.stamp_s, f"fence: {where}: landing")
+            self._start_landing(st)
+        elif stage == FENCE_SOFT and self._fence_armed and sup.state in (FlightState.TAKING_OFF, FlightState.FLYING):
+            hold = self.fence.clamp(st.pos_enu)
+            self._fence_armed = False
+            sup.fence_hold(st.stamp_s, f"fence: {where}: holding at the boundary "
+                           f"({hold[0]:.2f}, {hold[1]:.2f}, {hold[2]:.2f})")
+            self._start(Hold(hold), st.stamp_s)
+        elif not self._fence_armed and self.fence.depth_inside(st.pos_enu) >= p.fence_rearm_m:
+            self._fence_armed = True
+        if sup.state is FlightState.TAKING_OFF and self._takeoff_from is not None:
+            t0, z0 = self._takeoff_from
+            self._takeoff_rise_m = max(self._takeoff_rise_m, st.pos_enu[2] - z0)
+            rise_min = self.params.supervisor.landed_height_m
+            if st.stamp_s - t0 >= p.takeoff_abort_s and self._takeoff_rise_m < rise_min:
+                sup.abort_takeoff(st.stamp_s, f"take-off aborted: risen {self._takeoff_rise_m:.3f} m (less than "
+                                  f"{rise_min} m) {st.stamp_s - t0:.2f} s after the take-off began: motors off")
+        return None
+
     def _reset_law(self) -> None:
         """Activation (t0 of eq. 15, σ = 0); in tracking mode also the position integral and the
         short-way sign (docs/tracking-mode.md: when σ is reset)."""
@@ -287,6 +442,9 @@ class FlightCore:
         tq = tuple(min(m, max(-m, v)) for v, m in zip(torque, lim))
         sat = t != thrust or tq != tuple(torque)
         self.saturated += sat
+        if source == "control":
+            self._last_thrust_n = t
+            self._rp_saturated = tq[0] != torque[0] or tq[1] != torque[1]
         self.commands += 1
         return Command(stamp_s, t, tq, source, self.state, self.supervisor.failsafe, out, ref_pos, sat)
 

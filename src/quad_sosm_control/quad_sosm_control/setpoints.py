@@ -146,6 +146,25 @@ class Sampled:
         vel = tuple((d00 * a + d10 * h * va + d01 * b + d11 * h * vb) / h for a, va, b, vb in zip(p0, v0, p1, v1))
         return Setpoint(pos, vel)
 
+    def extent(self) -> tuple[Vec3, Vec3]:
+        """Lower and upper corners of the box the interpolated path stays in, exactly: the points and,
+        between points with velocities, each cubic's extrema (where dp/ds, a quadratic, vanishes)."""
+        times = list(self.t)
+        if self.v is not None:
+            for i in range(len(self.t) - 1):
+                h = self.t[i + 1] - self.t[i]
+                for k in range(3):
+                    p0, p1, v0, v1 = self.p[i][k], self.p[i + 1][k], h * self.v[i][k], h * self.v[i + 1][k]
+                    a, b, c = 6 * p0 + 3 * v0 - 6 * p1 + 3 * v1, -6 * p0 - 4 * v0 + 6 * p1 - 2 * v1, v0
+                    if abs(a) < 1e-12:
+                        roots = [-c / b] if abs(b) > 1e-12 else []
+                    else:
+                        disc = b * b - 4 * a * c
+                        roots = [] if disc < 0 else [(-b + sq) / (2 * a) for sq in (math.sqrt(disc), -math.sqrt(disc))]
+                    times += [self.t[i] + s * h for s in roots if 0.0 < s < 1.0]
+        pts = [self.at(t).pos_enu for t in times]
+        return tuple(min(q[k] for q in pts) for k in range(3)), tuple(max(q[k] for q in pts) for k in range(3))
+
 
 class PaperLoop:
     """The paper's Sec. III-C manoeuvre from a start point (needs the 1 kHz gains and an ideal

@@ -4,8 +4,20 @@ States::
 
     DISARMED --arm--> ARMED --takeoff--> TAKING_OFF --(height reached)--> FLYING --land--> LANDING
        ^                |                                                                   |
-       +----disarm------+<------------------------(landed: low, slow, for a while)----------+
+       +----disarm------+<---------------(landed: touchdown detected for landed_hold_s)-----+
     any --emergency_stop--> EMERGENCY --disarm--> DISARMED
+
+Arming and take-off are refused while any interlock row fails (``safety.interlocks``: fresh mocap,
+inside the arena, on the ground, z up, upright, the vehicle link, the battery; take-off also needs the
+stage to have acknowledged ARM); the refusal names every failing row. The safety layer's verdicts
+(``safety.py``) arrive here as transitions with their reason:
+
+    fence_hold   soft boundary crossed: the state stays (TAKING_OFF becomes FLYING), the flight core
+                 holds at the boundary
+    fence_land   hard boundary crossed: LANDING
+    safety_stop  crash, impact, the motors-off fence, the bridge's kill: EMERGENCY (motors off)
+    abort_takeoff  the vehicle did not leave the ground: DISARMED (motors off)
+    update_landing touchdown detected for landed_hold_s: DISARMED
 
 Motion-capture watchdog, while airborne (TAKING_OFF, FLYING, LANDING), on the age of the last
 accepted sample:
@@ -23,10 +35,11 @@ Every transition has a reason, kept for logs and /diagnostics.
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass
 
 from quad_common.config import Validated, param
+
+from .safety import Check, age_text, refusal
 
 
 class FlightState(enum.Enum):
@@ -60,9 +73,10 @@ class SupervisorParams(Validated):
     landing_speed_mps: float = param("sink rate of the landing reference", "m/s", lo=0.0, lo_open=True)
     landing_target_below_m: float = param("the landing reference ends this far below the ground, so "
                                           "that the thrust settles below the weight", "m", lo=0.0)
-    landed_height_m: float = param("landed: height above the ground below this...", "m", lo=0.0, lo_open=True)
-    landed_speed_mps: float = param("...and speed below this...", "m/s", lo=0.0, lo_open=True)
-    landed_hold_s: float = param("...for this long", "s", lo=0.0)
+    landed_height_m: float = param("on the ground: within this of the ground height (arming, the watchdog); "
+                                   "left the ground: this far above the take-off point", "m", lo=0.0, lo_open=True)
+    landed_speed_mps: float = param("touchdown: speed below this (no descent)...", "m/s", lo=0.0, lo_open=True)
+    landed_hold_s: float = param("...for this long (with safety.touchdown_thrust_fraction)", "s", lo=0.0)
     level_after_s: float = param("mocap older than this: LEVEL_HOLD", "s", lo=0.0, lo_open=True)
     descend_after_s: float = param("mocap older than this: DESCEND", "s", lo=0.0, lo_open=True)
     motors_off_after_s: float = param("mocap older than this: motors off", "s", lo=0.0, lo_open=True)
@@ -108,24 +122,21 @@ class Supervisor:
             self.failsafe = failsafe
         self.transitions.append(Transition(t_s, old, f"{self.state.value}/{self.failsafe.value}", reason))
 
-    @staticmethod
-    def _age_text(age_s: float) -> str:
-        return "no motion capture received yet" if math.isinf(age_s) else f"no motion capture for {age_s:.2f} s"
+    _age_text = staticmethod(age_text)
 
     def height_above_ground(self, z_enu: float) -> float:
         return z_enu - self.params.ground_height_m
 
     # --- requests: (accepted, reason) -------------------------------------------------------
-    def request_arm(self, t_s: float, mocap_age_s: float, z_enu: float | None) -> tuple[bool, str]:
-        p = self.params
+    def request_arm(self, t_s: float, checks: list[Check]) -> tuple[bool, str]:
+        """``checks``: the arming interlocks (``safety.interlocks``), every one must pass."""
         if self.state is FlightState.EMERGENCY:
             return False, "in EMERGENCY: disarm first"
         if self.state is not FlightState.DISARMED:
             return False, f"already {self.state.value}"
-        if mocap_age_s > p.arm_mocap_max_age_s:
-            return False, self._age_text(mocap_age_s)
-        if z_enu is not None and self.height_above_ground(z_enu) > p.landed_height_m:
-            return False, f"not on the ground (height {self.height_above_ground(z_enu):.2f} m)"
+        why = refusal(checks)
+        if why is not None:
+            return False, why
         self._go(t_s, FlightState.ARMED, Failsafe.NONE, "arm requested")
         return True, "armed"
 
@@ -137,11 +148,13 @@ class Supervisor:
         self._go(t_s, FlightState.DISARMED, Failsafe.NONE, "disarm requested")
         return True, "disarmed"
 
-    def request_takeoff(self, t_s: float, mocap_age_s: float) -> tuple[bool, str]:
+    def request_takeoff(self, t_s: float, checks: list[Check]) -> tuple[bool, str]:
+        """``checks``: the take-off interlocks (``safety.interlocks(..., takeoff=True)``)."""
         if self.state is not FlightState.ARMED:
             return False, f"{self.state.value}: take-off needs ARMED"
-        if mocap_age_s > self.params.arm_mocap_max_age_s:
-            return False, self._age_text(mocap_age_s)
+        why = refusal(checks)
+        if why is not None:
+            return False, why
         self._go(t_s, FlightState.TAKING_OFF, reason="takeoff requested")
         return True, "taking off"
 
@@ -161,23 +174,35 @@ class Supervisor:
         if self.state is FlightState.TAKING_OFF:
             self._go(t_s, FlightState.FLYING, reason="take-off height reached")
 
-    def update_landing(self, t_s: float, z_enu: float, speed_mps: float, ramp_done: bool) -> bool:
-        """In LANDING: True (and DISARMED) once low and slow for landed_hold_s after the ramp ended."""
-        p = self.params
-        if self.state is not FlightState.LANDING:
-            self._landed_since = None
-            return False
-        low = ramp_done and self.height_above_ground(z_enu) < p.landed_height_m and speed_mps < p.landed_speed_mps
-        if not low:
+    def update_landing(self, t_s: float, touchdown: bool) -> bool:
+        """In LANDING: True (and DISARMED) once ``touchdown`` has held for landed_hold_s."""
+        if self.state is not FlightState.LANDING or not touchdown:
             self._landed_since = None
             return False
         if self._landed_since is None:
             self._landed_since = t_s
-        if t_s - self._landed_since >= p.landed_hold_s:
-            self._go(t_s, FlightState.DISARMED, Failsafe.NONE, "landed")
+        if t_s - self._landed_since >= self.params.landed_hold_s:
+            self._go(t_s, FlightState.DISARMED, Failsafe.NONE, "landed: touchdown detected")
             self._landed_since = None
             return True
         return False
+
+    # --- the safety layer's verdicts ----------------------------------------------------------------
+    def fence_hold(self, t_s: float, reason: str) -> None:
+        """Soft boundary: the flight goes on (a take-off ends there), holding at the boundary."""
+        self._go(t_s, FlightState.FLYING if self.state is FlightState.TAKING_OFF else None, reason=reason)
+
+    def fence_land(self, t_s: float, reason: str) -> None:
+        if self.state in (FlightState.TAKING_OFF, FlightState.FLYING):
+            self._go(t_s, FlightState.LANDING, reason=reason)
+
+    def safety_stop(self, t_s: float, reason: str) -> None:
+        """Motors off at once: EMERGENCY (disarm to leave it)."""
+        self.emergency_stop(t_s, reason)
+
+    def abort_takeoff(self, t_s: float, reason: str) -> None:
+        if self.state is FlightState.TAKING_OFF:
+            self._go(t_s, FlightState.DISARMED, Failsafe.NONE, reason)
 
     def watchdog(self, t_s: float, mocap_age_s: float, last_z_enu: float | None) -> Failsafe:
         """Update the failsafe stage from the age of the last accepted mocap sample."""
