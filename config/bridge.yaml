@@ -6,6 +6,7 @@ quad_bridge:
     heartbeat_period_s: 1.0
     ack_timeout_s: 0.2
     ack_retries: 10
+    vehicle_state_period_s: 0.1   # vehicle_state (for the controller's interlocks): 10 Hz and on every change
     actuator_torque_max_nm: [0.5, 0.5, 0.1]
     actuator_thrust_max_n: 12.42
     mixer:

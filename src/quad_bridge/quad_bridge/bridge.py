@@ -7,7 +7,12 @@ Rules (DESIGN §5):
   link-loss failsafe takes over;
 * DISARMED or EMERGENCY from the controller: minimum pulses at once, then a DISARM command;
   ARMED: an ARM command. Both as COMMAND_LONG, retried until COMMAND_ACK;
-* HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age.
+* HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age;
+* ``kill()`` (the node's ``~/kill``, independent of the controller): minimum pulses at once and a
+  DISARM, latched: no command is forwarded again until the controller's flight state has gone
+  DISARMED and then armed again;
+* ``vehicle_state()``: what the controller's interlocks need to know of the vehicle (its keys are
+  ``quad_sosm_control.safety.VEHICLE_STATE_KEYS``).
 """
 from __future__ import annotations
 
@@ -55,6 +60,8 @@ class BridgeParams(Validated):
     heartbeat_period_s: float = param("HEARTBEAT period", "s", lo=0.1, hi=10.0)
     ack_timeout_s: float = param("resend ARM/DISARM when not acknowledged within this", "s", lo=0.01, hi=5.0)
     ack_retries: int = param("how many times ARM/DISARM is sent at most", "", lo=1, hi=100)
+    vehicle_state_period_s: float = param("vehicle_state is published at this period and on every change", "s",
+                                          lo=0.01, hi=1.0)
     actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) that maps to ±1", "N·m",
                                          lo=0.0, lo_open=True)
     actuator_thrust_max_n: float = param("actuator_controls: collective thrust that maps to 1", "N",
@@ -71,6 +78,8 @@ class BridgeCounters:
     saturated: int = 0
     acks: int = 0
     ack_failures: int = 0
+    kills: int = 0
+    killed_dropped: int = 0
 
 
 class Bridge:
@@ -82,7 +91,10 @@ class Bridge:
         self.counters = BridgeCounters()
         self.flight_state = "DISARMED"
         self.armed = False                      # what we have asked the stage for
-        self.stage_armed: bool | None = None    # what its heartbeat says
+        self.stage_armed: bool | None = None    # what its heartbeat (or its ARM/DISARM acknowledgement) says
+        self.stage_system_status: int | None = None   # MAV_STATE of its heartbeat
+        self.killed = False                     # the kill latch
+        self._killed_disarmed_seen = False      # since the kill, the controller has been DISARMED
         self.last_pulses_us: tuple[float, ...] = (params.thrust_map.pwm_min_us,) * 4
         self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
         self._next_heartbeat = -math.inf
@@ -92,12 +104,13 @@ class Bridge:
     def min_pulses(self) -> tuple[float, ...]:
         return (self.params.thrust_map.pwm_min_us,) * 4
 
-    def _send_pulses(self, pulses, now_s: float) -> bool:
+    def _send_pulses(self, pulses, now_s: float, drop_if_busy: bool = True) -> bool:
+        """Commands are dropped when the link is busy (newest only); minimum pulses never are."""
         p = self.params.link
         ch = [int(round(u)) for u in pulses]
         msg = mavlink.MAVLink_rc_channels_override_message(p.target_system, p.target_component,
                                                            ch[0], ch[1], ch[2], ch[3], 0, 0, 0, 0)
-        ok = self.ep.send(msg, now_s, drop_if_busy=True)
+        ok = self.ep.send(msg, now_s, drop_if_busy=drop_if_busy)
         if ok:
             self.last_pulses_us = tuple(float(c) for c in ch)
         return ok
@@ -119,6 +132,9 @@ class Bridge:
         c.commands += 1
         if not all(math.isfinite(v) for v in (thrust_n, *torque_flu, stamp_s)):
             c.non_finite += 1
+            return False
+        if self.killed:
+            c.killed_dropped += 1
             return False
         if now_s - stamp_s > self.params.command_timeout_s:
             c.stale_dropped += 1
@@ -142,14 +158,41 @@ class Bridge:
         old = self.flight_state
         self.flight_state = state
         if state in ("DISARMED", "EMERGENCY"):
-            self._send_pulses(self.min_pulses(), now_s)     # at once, before anything else
+            self._send_pulses(self.min_pulses(), now_s, drop_if_busy=False)     # at once, before anything else
+            self._killed_disarmed_seen = self._killed_disarmed_seen or state == "DISARMED"
             if self.armed or old != state:
                 self.armed = False
                 self._command_arm(False, now_s)
+        elif self.killed and not self._killed_disarmed_seen:
+            return          # the flight that was killed: it stays killed until the controller has disarmed
         elif state in ARMED_STATES and not self.armed:
+            self.killed = False                                 # disarmed since the kill, armed again: released
             # The latched state may skip ARMED (DISARMED -> TAKING_OFF): any armed state arms.
             self.armed = True
             self._command_arm(True, now_s)
+
+    def kill(self, now_s: float) -> None:
+        """Minimum pulses now (never dropped for a busy link), then DISARM (retried until acknowledged,
+        with minimum pulses before each retry); latched (see the module docstring)."""
+        self.counters.kills += 1
+        self.killed = True
+        self._killed_disarmed_seen = self.flight_state == "DISARMED"
+        self._send_pulses(self.min_pulses(), now_s, drop_if_busy=False)
+        self.armed = False
+        self._command_arm(False, now_s)
+
+    def vehicle_state(self, now_s: float) -> dict:
+        """The bridge's view of the vehicle, as published on ``vehicle_state`` (JSON)."""
+        hb = self.heartbeat_age_s(now_s)
+        status = self.stage_system_status
+        name = None
+        if status is not None:
+            e = mavlink.enums["MAV_STATE"].get(status)
+            name = e.name.removeprefix("MAV_STATE_") if e is not None else str(status)
+        return {"stamp_s": now_s, "heartbeat_age_s": hb if math.isfinite(hb) else None,
+                "stage_armed": self.stage_armed, "stage_state": name, "arm_ack_pending": self.awaiting_ack,
+                "battery_v": getattr(self, "battery_voltage_v", None),
+                "link_latency_s": getattr(self, "link_latency_s", None), "killed": self.killed}
 
     def _command_arm(self, arm: bool, now_s: float) -> None:
         self._pending_cmd = (int(arm), -math.inf, 0, now_s)
@@ -166,6 +209,8 @@ class Bridge:
             self.counters.ack_failures += 1
             self._pending_cmd = None
             return
+        if not arm and tries:       # a DISARM not yet acknowledged: the pulses may not have arrived either
+            self._send_pulses(self.min_pulses(), now_s, drop_if_busy=False)
         msg = mavlink.MAVLink_command_long_message(lp.target_system, lp.target_component,
                                                    MAV_CMD_COMPONENT_ARM_DISARM, tries, float(arm), 0, 0, 0, 0, 0, 0)
         self.ep.send(msg, now_s)
@@ -183,9 +228,11 @@ class Bridge:
             if t == "HEARTBEAT":
                 self.ep.stats.last_heartbeat_s = now_s
                 self.stage_armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                self.stage_system_status = m.system_status
             elif t == "COMMAND_ACK" and m.command == MAV_CMD_COMPONENT_ARM_DISARM and self._pending_cmd:
                 if m.result == mavlink.MAV_RESULT_ACCEPTED:
                     self.counters.acks += 1
+                    self.stage_armed = bool(self._pending_cmd[0])   # the stage did it (its heartbeat follows)
                     self._pending_cmd = None
         self._retry(now_s)
         if now_s >= self._next_heartbeat:

@@ -4,10 +4,16 @@ The only file of quad_bridge that touches rclpy.
   in   command_wrench   geometry_msgs/WrenchStamped (body FLU; stamp = pose stamp: its age decides)
   in   flight_state     std_msgs/String (latched): DISARMED/EMERGENCY -> minimum pulses at once
   out  ~/pulses         std_msgs/Float64MultiArray   the four pulse widths sent [µs]
+  out  vehicle_state    std_msgs/String (RELIABLE + TRANSIENT_LOCAL, depth 1): one JSON object, at
+                        vehicle_state_period_s and on every change: stamp_s, heartbeat_age_s, stage_armed,
+                        stage_state, arm_ack_pending, battery_v, link_latency_s, killed (null: unknown)
   out  /diagnostics     link statistics: frames, bytes/s, utilisation, loss, rejected, heartbeat age
+Service (std_srvs/Trigger): ~/kill  minimum pulses at once and DISARM, latched until the controller's
+                        flight state has gone DISARMED and then armed again; works without the controller.
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 
@@ -15,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
 
 from quad_common.config import ConfigError, param_names
 from quad_common.ros_node import COMMAND_QOS, LATCHED_QOS, NodeParams, diagnostics, run_node, stamp_to_s
@@ -45,6 +52,10 @@ class BridgeNode(Node):
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         self.pub_pulses = self.create_publisher(Float64MultiArray, "~/pulses", 10)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_vehicle = self.create_publisher(String, "vehicle_state", LATCHED_QOS)
+        self._vehicle_last: dict | None = None
+        self._vehicle_next = -math.inf
+        self.create_service(Trigger, "~/kill", self._on_kill)
         self.create_timer(0.005, self._tick)
         self.create_timer(1.0, self._diagnostics)
         self._last_sent = 0
@@ -69,7 +80,27 @@ class BridgeNode(Node):
             self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
 
     def _tick(self) -> None:
-        self.bridge.tick(self._now())
+        now = self._now()
+        self.bridge.tick(now)
+        self._publish_vehicle(now)
+
+    def _publish_vehicle(self, now: float, force: bool = False) -> None:
+        vs = self.bridge.vehicle_state(now)
+        key = {k: v for k, v in vs.items() if k not in ("stamp_s", "heartbeat_age_s")}
+        if force or key != self._vehicle_last or now >= self._vehicle_next:
+            self._vehicle_last = key
+            self._vehicle_next = now + self.params.value.vehicle_state_period_s
+            self.pub_vehicle.publish(String(data=json.dumps(vs)))
+
+    def _on_kill(self, request, response):
+        now = self._now()
+        self.bridge.kill(now)
+        self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
+        self._publish_vehicle(now, force=True)
+        self.get_logger().error("kill: minimum pulses and DISARM sent; commands are not forwarded until the "
+                                "controller has disarmed and armed again")
+        response.success, response.message = True, "minimum pulses and DISARM sent; latched until disarmed and re-armed"
+        return response
 
     def _diagnostics(self) -> None:
         now = self._now()
@@ -92,7 +123,8 @@ class BridgeNode(Node):
               "vehicle_heartbeat_age_s": f"{hb:.2f}", "commands": str(b.counters.commands),
               "commands_sent": str(b.counters.sent), "stale_dropped": str(b.counters.stale_dropped),
               "busy_dropped": str(b.counters.busy_dropped + st.dropped_busy), "saturated": str(b.counters.saturated),
-              "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures)}
+              "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures),
+              "killed": str(b.killed), "kills": str(b.counters.kills), "killed_dropped": str(b.counters.killed_dropped)}
         for r, n in st.rejected.items():
             kv[f"rejected_{r}"] = str(n)
         self.pub_diag.publish(diagnostics(f"{self.get_name()}: link", p.transport, level, msg, kv,

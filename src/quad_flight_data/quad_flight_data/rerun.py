@@ -5,7 +5,8 @@ Inputs taken from the bag: the motion capture (``/vrpn_mocap/<rigid_body>/pose``
 controller's request log (``/<controller>/requests``: arm, take-off, setpoints, ... with the moment each
 was applied, see ``quad_sosm_control.request_log``) and the ``command_pose``/``command_trajectory``
 messages it refers to, and the watchdog's own commands (a ``command_wrench`` whose stamp is no
-motion-capture stamp: the controller's clock at a failsafe tick).
+motion-capture stamp: the controller's clock at a failsafe tick), and the bridge's ``/vehicle_state``
+(arming interlocks, the kill), each applied at its own stamp (the bridge's clock, the controller's).
 
 Order: motion-capture messages by header stamp (pose before twist, as published), each handled at
 ``now`` = its stamp; each request right after the sample it names as ``after``; watchdog ticks at
@@ -26,6 +27,7 @@ from quad_common.stamps import stamp_to_ns, stamp_to_s
 from quad_sosm_control.flight_core import Command, ControllerParams, FlightCore
 from quad_sosm_control.mocap_input import PoseIn, TwistIn
 from quad_sosm_control.request_log import Request
+from quad_sosm_control.safety import VehicleState
 
 from .bag_format import BagError
 from .bag_reader import Bag
@@ -140,8 +142,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     signals: dict[str, dict[int, tuple[float, float, float]]] = {s: {} for s in SIGNALS}
     requests: list[Request] = []
     setpoint_msgs: dict[tuple[str, int], object] = {}
+    vehicle_states: list[VehicleState] = []
     topics = [t for t in [t_pose, t_twist, t_req, t_cmd, "/command_pose", "/command_trajectory",
-                          "/flight_state", *t_sig.values()] if t in bag.topics]
+                          "/flight_state", "/vehicle_state", *t_sig.values()] if t in bag.topics]
     for topic, t_ns, msg in bag.decoded(topics):
         if topic in (t_pose, t_twist):
             mocap.append((stamp_to_ns(msg.header.stamp), 0 if topic == t_pose else 1, topic, msg))
@@ -157,6 +160,11 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             setpoint_msgs[(topic[1:], stamp_to_ns(msg.header.stamp))] = msg
         elif topic == "/flight_state":
             rep.states_recorded.append(msg.data)
+        elif topic == "/vehicle_state":
+            try:
+                vehicle_states.append(VehicleState.from_json(msg.data))
+            except ValueError as e:
+                rep.warnings.append(f"/vehicle_state: {e}")
         else:
             name = topic.rsplit("/", 1)[1]
             v = msg.vector
@@ -236,11 +244,14 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                                         f"{'ok' if ok else 'refused'} ({msg})")
         note_state()
 
-    timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced], key=lambda e: e[0])
+    timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced]
+                   + [(v.stamp_s, v) for v in vehicle_states], key=lambda e: e[0])
 
-    def run_timed(t: float, r: Request | None) -> None:
+    def run_timed(t: float, r: Request | VehicleState | None) -> None:
         if r is None:
             emit(core.tick(t))
+        elif isinstance(r, VehicleState):
+            emit(core.on_vehicle_state(r, t))
         else:
             apply(r)
         note_state()

@@ -5,6 +5,8 @@ Topics (REP 103: world ENU, body FLU, SI):
   in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; unused with pose_difference)
   in   command_pose         geometry_msgs/PoseStamped             position setpoint (REP 147)
   in   command_trajectory   trajectory_msgs/MultiDOFJointTrajectory timed points (REP 147)
+  in   vehicle_state        std_msgs/String (latched)  the bridge's view of the vehicle (JSON,
+                            safety.VehicleState): arming/take-off interlocks, the kill, the stage's state
   out  command_wrench       geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU,
                                                          stamp = stamp of the pose it was computed from
   out  flight_state         std_msgs/String (latched)     DISARMED, ARMED, TAKING_OFF, FLYING, ...
@@ -16,10 +18,13 @@ Topics (REP 103: world ENU, body FLU, SI):
   out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
   out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
   out  /diagnostics         diagnostic_msgs/DiagnosticArray
-Services (std_srvs/Trigger): arm, disarm, takeoff, land, emergency_stop, ~/start_trajectory.
+Services (std_srvs/Trigger): arm, disarm, takeoff, land, emergency_stop, ~/start_trajectory,
+  ~/preflight (no action: success when every arming interlock passes; message = the rows as JSON,
+  [{"name", "ok", "detail"}, ...], arming and then take-off checks).
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -37,6 +42,7 @@ from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParam
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
 from .request_log import Request
+from .safety import ARM_CHECKS, VehicleState
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source")
@@ -60,6 +66,8 @@ class ControllerNode(Node):
             self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
         self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
+        self.create_subscription(String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)
+        self._rejected_vehicle_states = 0
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
         self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -77,6 +85,7 @@ class ControllerNode(Node):
             self.create_service(Trigger, "~/start_trajectory" if name == "start_trajectory" else name,
                                 self._trigger(name, fn))
         self.create_service(Trigger, "emergency_stop", self._on_estop)
+        self.create_service(Trigger, "~/preflight", self._on_preflight)
         self.create_timer(p.watchdog_period_s, self._on_watchdog)
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self._publish_state()
@@ -202,6 +211,21 @@ class ControllerNode(Node):
         self.get_logger().error("emergency_stop: motors off")
         return response
 
+    def _on_vehicle_state(self, msg: String) -> None:
+        try:
+            vs = VehicleState.from_json(msg.data)
+        except ValueError as e:
+            self._rejected_vehicle_states += 1
+            self.get_logger().warning(f"vehicle_state rejected: {e}")
+            return
+        self._publish(self.core.on_vehicle_state(vs, self._now()))
+
+    def _on_preflight(self, request, response):
+        rows = self.core.preflight(self._now(), takeoff=True)
+        response.success = all(c.ok for c in rows if c.name in ARM_CHECKS)     # arming would be accepted
+        response.message = json.dumps([{"name": c.name, "ok": c.ok, "detail": c.detail} for c in rows])
+        return response
+
     def _on_command_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position
         now = self._now()
@@ -243,7 +267,12 @@ class ControllerNode(Node):
               "processing_p50_us": f"{pct(proc, 0.5):.0f}", "processing_p99_us": f"{pct(proc, 0.99):.0f}",
               "poses": str(c.input.counters.poses), "accepted": str(c.input.counters.accepted),
               "commands": str(c.commands), "saturated": str(c.saturated),
-              "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs)}
+              "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs),
+              "rejected_vehicle_state": str(self._rejected_vehicle_states)}
+        v = c.vehicle
+        if v is not None:
+            kv.update(vehicle_state_age_s=f"{self._now() - v.stamp_s:.3f}", stage_armed=str(v.stage_armed),
+                      stage_state=str(v.stage_state), vehicle_killed=str(v.killed), battery_v=str(v.battery_v))
         for r, n in c.input.counters.rejected.items():
             kv[f"rejected_{r}"] = str(n)
         if c.supervisor.transitions:
