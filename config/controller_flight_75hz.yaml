@@ -73,13 +73,15 @@ sosm_controller:
       fence_rearm_m: 0.05
       arm_tilt_max_rad: 0.26            # 15 deg
       takeoff_abort_s: 2.0              # not 5 cm up 2 s after take-off began: motors off
-      touchdown_thrust_fraction: 0.95
+      touchdown_thrust_fraction: 0.95   # touchdown: below 95 % of the hover thrust, still, reference below
+      hover_thrust_tau_s: 2.0           # hover thrust: the commanded thrust in FLYING, filtered
       crash_tilt_max_rad: 1.3           # 74 deg for 0.3 s (above tracking.tilt_max_rad 1.2)
       crash_tilt_hold_s: 0.3
       crash_rate_max_rps: 10.0          # for 0.1 s
       crash_rate_hold_s: 0.1
-      crash_saturation_hold_s: 1.0      # roll/pitch torque at torque_max_nm for 1 s
-      impact_decel_mps2: 50.0           # above thrust_max_n / m + g = 38 m/s^2
+      crash_lying_hold_s: 1.0           # tilted > arm_tilt_max_rad, slower than landed_speed_mps, for 1 s
+      impact_decel_mps2: 50.0           # above thrust_max_n / m + g = 38 m/s^2, ...
+      impact_window_s: 0.02             # ... over 20 ms or more (1 m/s lost; mocap noise: ~0.02 m/s)
       impact_speed_min_mps: 1.0         # a landing touches down at 0.4 m/s
       acrobatics: false                 # true to fly trajectory.type paper_loop (flips)
       acrobatics_recovery_s: 1.0

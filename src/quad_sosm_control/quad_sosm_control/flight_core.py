@@ -138,14 +138,14 @@ class FlightCore:
         self.refused_setpoints = 0
         # safety layer (safety.py)
         self.fence = Fence(params.safety)
-        self.crash = CrashDetector(params.safety)
+        self.crash = CrashDetector(params.safety, params.supervisor.landed_speed_mps)
         self.vehicle: VehicleState | None = None     # the bridge's vehicle_state, newest
         self._vehicle_killed = False
         self._fence_armed = True                       # the next soft-boundary crossing holds
         self._takeoff_from: tuple[float, float] | None = None   # (stamp, z) where the take-off began
         self._takeoff_rise_m = 0.0
         self._last_thrust_n = math.inf                 # the last control command's thrust (touchdown)
-        self._rp_saturated = False                     # the last control command's roll/pitch torque clipped
+        self.hover_thrust_n = params.gains.mass_kg * params.gains.gravity_mps2   # measured in FLYING
 
     # --- parameters -------------------------------------------------------------------------
     def set_params(self, params: ControllerParams) -> None:
@@ -154,7 +154,7 @@ class FlightCore:
         self.input.params = params.input
         self.supervisor.params = params.supervisor
         self.fence = Fence(params.safety)
-        self.crash.p = params.safety
+        self.crash.p, self.crash.still_speed_mps = params.safety, params.supervisor.landed_speed_mps
         self.sosm.set_gains(params.gains)
         if self.tracker is not None:
             self.tracker.gains, self.tracker.params = params.gains, params.tracking
@@ -209,6 +209,8 @@ class FlightCore:
             self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
             self._takeoff_from, self._takeoff_rise_m = (self.input.last.stamp_s, z), 0.0
+            g = self.params.gains
+            self.hover_thrust_n = g.mass_kg * g.gravity_mps2
         return ok, why
 
     def land(self, now_s: float) -> tuple[bool, str]:
@@ -345,7 +347,7 @@ class FlightCore:
             self._reset_law()
         if sup.state is FlightState.ARMED or sup.state in AIRBORNE:
             sp = self._source.at(st.stamp_s - self._source_t0) if sup.state in AIRBORNE else None
-            why = self.crash.update(st.stamp_s, st.dt_s, st.vel_enu, st.q_enu_flu, st.omega_flu, self._rp_saturated,
+            why = self.crash.update(st.stamp_s, st.vel_enu, st.q_enu_flu, st.omega_flu,
                                     sp is not None and not sp.position_control)
             if why is None and sup.state in AIRBORNE:
                 why = self._fence_and_takeoff(st)
@@ -367,14 +369,16 @@ class FlightCore:
                 self._start(src if src is not None else Hold(sp.pos_enu), st.stamp_s)
                 sp = self._source.at(0.0)
         elif sup.state is FlightState.LANDING:
-            p = self.params
-            g = p.gains
-            speed = math.sqrt(sum(v * v for v in st.vel_enu))
-            # Touchdown: thrust below hover, no descent, and the descending reference already below the
-            # vehicle (what holds it up is the ground; a thrust-map error in hover does not satisfy this).
-            touchdown = (self._last_thrust_n < p.safety.touchdown_thrust_fraction * g.mass_kg * g.gravity_mps2
-                         and speed < p.supervisor.landed_speed_mps
-                         and st.pos_enu[2] - sp.pos_enu[2] > p.supervisor.landed_height_m)
+            p = self.params.supervisor
+            still = math.sqrt(sum(v * v for v in st.vel_enu)) < p.landed_speed_mps
+            # Touchdown: no descent with thrust below the hover thrust measured in flight, and the descending
+            # reference already below the vehicle: what holds it up is the ground (also a ground higher than
+            # configured); or, as before, low above the configured ground after the ramp (paper mode with a
+            # lighter vehicle than its model settles there above the ground, eq. 44 having no integral).
+            touchdown = still and (
+                (self._last_thrust_n < self.params.safety.touchdown_thrust_fraction * self.hover_thrust_n
+                 and st.pos_enu[2] - sp.pos_enu[2] > p.landed_height_m)
+                or (sp.done and st.pos_enu[2] - p.ground_height_m < p.landed_height_m))
             if sup.update_landing(st.stamp_s, touchdown):
                 return self._zero(st.stamp_s, "off")
         self.last_setpoint = sp
@@ -397,7 +401,11 @@ class FlightCore:
             self.non_finite_outputs += 1
             sup.emergency_stop(st.stamp_s, "non-finite command computed")
             return self._zero(st.stamp_s, "off")
-        return self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
+        cmd = self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
+        if sup.state is FlightState.FLYING:      # the hover thrust the touchdown rule compares with
+            self.hover_thrust_n += (cmd.thrust_n - self.hover_thrust_n) * (
+                1.0 - math.exp(-dt / self.params.safety.hover_thrust_tau_s))
+        return cmd
 
     def _fence_and_takeoff(self, st: MocapState) -> str | None:
         """Geofence stages and the take-off abort, airborne; returns a reason to stop the motors, and
@@ -444,7 +452,6 @@ class FlightCore:
         self.saturated += sat
         if source == "control":
             self._last_thrust_n = t
-            self._rp_saturated = tq[0] != torque[0] or tq[1] != torque[1]
         self.commands += 1
         return Command(stamp_s, t, tq, source, self.state, self.supervisor.failsafe, out, ref_pos, sat)
 

@@ -8,11 +8,12 @@ core applies them (docs/design.md, "Safety layer", has the reasons for each rule
 * ``Fence``: a box in the world (the soft boundary) and two margins beyond it. Setpoints and
   trajectories outside the soft box are refused; a vehicle that crosses it holds at the boundary;
   beyond the first margin it lands; beyond the second the motors stop.
-* ``CrashDetector``: tilt beyond a limit for a time, a body rate beyond a limit for a time, roll or
-  pitch torque saturated for a time (the attitude loop has lost), or an impact (a deceleration no
-  thrust can produce, from a speed a landing never has): motors off. Tilt, rate and saturation are
-  suspended while a reference commands the attitude itself (the paper's loop) and
-  ``safety.acrobatics`` is on, and for ``acrobatics_recovery_s`` after.
+* ``CrashDetector``: tilt beyond a limit for a time, a body rate beyond a limit for a time, a vehicle
+  tilted beyond the arming tolerance that does not move (lying on its side: no hovering vehicle is
+  still while tilted), or an impact (a deceleration no thrust can produce, from a speed a landing
+  never has): motors off. Tilt, rate and the lying rule are suspended while a reference commands the
+  attitude itself (the paper's loop) and ``safety.acrobatics`` is on, and for
+  ``acrobatics_recovery_s`` after.
 """
 from __future__ import annotations
 
@@ -52,20 +53,25 @@ class SafetyParams(Validated):
     takeoff_abort_s: float = param("take-off is aborted (motors off) when the vehicle has not risen "
                                    "supervisor.landed_height_m above its start point this long after the "
                                    "take-off began", "s", lo=0.1, hi=30.0)
-    touchdown_thrust_fraction: float = param("touchdown: commanded thrust below this fraction of m g, no descent "
-                                             "(speed below supervisor.landed_speed_mps) and the landing reference "
-                                             "below the vehicle, for supervisor.landed_hold_s", "", lo=0.1, hi=1.0)
+    touchdown_thrust_fraction: float = param("touchdown: commanded thrust below this fraction of the hover thrust "
+                                             "measured in flight, no descent (speed below "
+                                             "supervisor.landed_speed_mps) and the landing reference below the "
+                                             "vehicle, for supervisor.landed_hold_s", "", lo=0.1, hi=1.0)
+    hover_thrust_tau_s: float = param("the hover thrust is the commanded thrust in FLYING, filtered with this time "
+                                      "constant", "s", lo=0.1, hi=60.0)
     crash_tilt_max_rad: float = param("crash: tilt beyond this...", "rad", lo=0.1, hi=3.1)
     crash_tilt_hold_s: float = param("...for longer than this", "s", lo=0.0, hi=5.0)
     crash_rate_max_rps: float = param("crash: body rate (norm) beyond this...", "rad/s", lo=0.5, hi=100.0)
     crash_rate_hold_s: float = param("...for longer than this", "s", lo=0.0, hi=5.0)
-    crash_saturation_hold_s: float = param("crash: roll or pitch torque at its limit for longer than this (the "
-                                           "attitude loop has lost)", "s", lo=0.05, hi=30.0)
-    impact_decel_mps2: float = param("impact: a deceleration beyond this between two samples...", "m/s²",
-                                     lo=5.0, hi=10000.0)
+    crash_lying_hold_s: float = param("crash: tilted beyond arm_tilt_max_rad and slower than "
+                                      "supervisor.landed_speed_mps for longer than this (lying on its side: a "
+                                      "hovering vehicle tilted 15° accelerates at 0.27 g)", "s", lo=0.05, hi=30.0)
+    impact_decel_mps2: float = param("impact: a deceleration beyond this, over...", "m/s²", lo=5.0, hi=10000.0)
+    impact_window_s: float = param("...the velocity change since the newest sample at least this old (one sample "
+                                   "apart, mocap noise would trip it at high rates)...", "s", lo=0.001, hi=0.5)
     impact_speed_min_mps: float = param("...from a speed of at least this", "m/s", lo=0.05, hi=50.0)
     acrobatics: bool = param("accept references that command the attitude itself (trajectory.type paper_loop); "
-                             "tilt, rate and saturation limits are suspended while they do")
+                             "the tilt, rate and lying limits are suspended while they do")
     acrobatics_recovery_s: float = param("the suspension lasts this long after such a reference stops "
                                          "commanding the attitude (the vehicle levels out)", "s", lo=0.0, hi=10.0)
 
@@ -276,51 +282,57 @@ class CrashDetector:
     """Call ``update`` once per accepted sample while the motors may run; it returns the reason to stop
     them, or None. Timers are in the samples' time (stamps)."""
 
-    def __init__(self, p: SafetyParams):
+    def __init__(self, p: SafetyParams, still_speed_mps: float):
+        """``still_speed_mps``: slower than this is not moving (supervisor.landed_speed_mps)."""
         self.p = p
+        self.still_speed_mps = still_speed_mps
         self.reset()
 
     def reset(self) -> None:
         self._tilt_since: float | None = None
         self._rate_since: float | None = None
-        self._sat_since: float | None = None
+        self._lying_since: float | None = None
         self._suspended_until = -math.inf
-        self._last_vel: Vec3 | None = None
+        self._vel_history: list[tuple[float, Vec3]] = []     # (stamp, vel_enu), the last impact_window_s and one more
 
     @staticmethod
     def _held(since: float | None, cond: bool, t_s: float) -> float | None:
         return (t_s if since is None else since) if cond else None
 
-    def update(self, t_s: float, dt_s: float, vel_enu: Vec3, q_enu_flu: Quat, omega_flu: Vec3,
-               torque_saturated: bool, attitude_commanded: bool) -> str | None:
-        """``torque_saturated``: the last roll or pitch torque command was at its limit;
-        ``attitude_commanded``: the active reference commands the attitude (an acrobatic segment)."""
+    def update(self, t_s: float, vel_enu: Vec3, q_enu_flu: Quat, omega_flu: Vec3,
+               attitude_commanded: bool) -> str | None:
+        """``attitude_commanded``: the active reference commands the attitude (an acrobatic segment)."""
         p = self.p
         # Impact: a deceleration beyond what the motors can give (ControllerParams checks the limit
         # against thrust_max / m + g), from a speed above any landing's.
-        last, self._last_vel = self._last_vel, vel_enu
-        if last is not None and dt_s > 0.0:
-            v0, v1 = math.sqrt(sum(c * c for c in last)), math.sqrt(sum(c * c for c in vel_enu))
-            decel = math.dist(last, vel_enu) / dt_s
+        hist = self._vel_history
+        hist.append((t_s, vel_enu))
+        while len(hist) > 2 and t_s - hist[1][0] >= p.impact_window_s:
+            del hist[0]
+        t0, v_old = hist[0]
+        v1 = math.sqrt(sum(c * c for c in vel_enu))
+        if t_s - t0 >= p.impact_window_s:
+            v0 = math.sqrt(sum(c * c for c in v_old))
+            decel = math.dist(v_old, vel_enu) / (t_s - t0)
             if v0 >= p.impact_speed_min_mps and v1 < v0 and decel > p.impact_decel_mps2:
-                return (f"impact: deceleration {decel:.0f} m/s² from {v0:.2f} m/s to {v1:.2f} m/s "
-                        f"(limit {p.impact_decel_mps2} m/s² from {p.impact_speed_min_mps} m/s)")
+                return (f"impact: deceleration {decel:.0f} m/s² from {v0:.2f} m/s to {v1:.2f} m/s in "
+                        f"{t_s - t0:.3f} s (limit {p.impact_decel_mps2} m/s² from {p.impact_speed_min_mps} m/s)")
         if attitude_commanded and p.acrobatics:
             self._suspended_until = t_s + p.acrobatics_recovery_s
         if t_s <= self._suspended_until:
-            self._tilt_since = self._rate_since = self._sat_since = None
+            self._tilt_since = self._rate_since = self._lying_since = None
             return None
         tilt = qt.tilt_rad(q_enu_flu)
         rate = math.sqrt(sum(c * c for c in omega_flu))
         self._tilt_since = self._held(self._tilt_since, tilt > p.crash_tilt_max_rad, t_s)
         self._rate_since = self._held(self._rate_since, rate > p.crash_rate_max_rps, t_s)
-        self._sat_since = self._held(self._sat_since, torque_saturated, t_s)
+        self._lying_since = self._held(self._lying_since, tilt > p.arm_tilt_max_rad and v1 < self.still_speed_mps, t_s)
         if self._tilt_since is not None and t_s - self._tilt_since > p.crash_tilt_hold_s:
             return (f"crash: tilt {math.degrees(tilt):.0f}° beyond {math.degrees(p.crash_tilt_max_rad):.0f}° for "
                     f"{t_s - self._tilt_since:.2f} s")
         if self._rate_since is not None and t_s - self._rate_since > p.crash_rate_hold_s:
             return f"crash: body rate {rate:.1f} rad/s beyond {p.crash_rate_max_rps} rad/s for {t_s - self._rate_since:.2f} s"
-        if self._sat_since is not None and t_s - self._sat_since > p.crash_saturation_hold_s:
-            return (f"crash: roll/pitch torque at its limit for {t_s - self._sat_since:.2f} s, tilt "
-                    f"{math.degrees(tilt):.0f}° (the attitude loop has lost)")
+        if self._lying_since is not None and t_s - self._lying_since > p.crash_lying_hold_s:
+            return (f"crash: tilted {math.degrees(tilt):.0f}° (beyond {math.degrees(p.arm_tilt_max_rad):.0f}°) "
+                    f"without moving for {t_s - self._lying_since:.2f} s: lying on its side")
         return None
