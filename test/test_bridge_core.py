@@ -1,5 +1,6 @@
 """Bridge cores: mixer, thrust map, signing, the bridge's rules, the onboard stage, the shaper."""
 import dataclasses
+import json
 import os
 import random
 import stat
@@ -314,3 +315,87 @@ def test_actuator_controls_encoding_reaches_the_stage_mixed_onboard():
     # The controls travel as float32 and normalised: equal to ~1e-6 N.
     np.testing.assert_allclose(f, expect, atol=1e-5)
     assert st.counters.control_frames == 1
+
+
+# --- kill and vehicle_state ------------------------------------------------------------------------
+def rc_pulses(msgs):
+    return [(m.chan1_raw, m.chan2_raw, m.chan3_raw, m.chan4_raw) for m in msgs if m.get_type() == "RC_CHANNELS_OVERRIDE"]
+
+
+def test_kill_sends_minimum_pulses_then_disarm_and_stays_latched_until_disarmed_and_armed_again():
+    p = Pair()
+    b = p.bridge
+    t = time.time()
+    b.on_flight_state("FLYING", t)
+    p.vehicle_msgs()
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), t, t)
+    p.vehicle_msgs()
+    b.kill(t)
+    msgs = p.vehicle_msgs()
+    types = [m.get_type() for m in msgs]
+    assert rc_pulses(msgs) == [(1000,) * 4] and types.index("RC_CHANNELS_OVERRIDE") < types.index("COMMAND_LONG")
+    assert [m.param1 for m in msgs if m.get_type() == "COMMAND_LONG"] == [0.0]          # DISARM
+    # latched: the (dead or alive) controller's commands and armed states do nothing
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), t, t) and b.counters.killed_dropped == 1
+    b.on_flight_state("LANDING", t)
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), t, t)
+    assert not [m for m in p.vehicle_msgs() if m.get_type() == "COMMAND_LONG" and m.param1 == 1.0]   # no ARM
+    # the DISARM is retried until acknowledged, each time after minimum pulses
+    b.tick(t + BP.ack_timeout_s + 0.01)
+    msgs = p.vehicle_msgs()
+    types = [m.get_type() for m in msgs if m.get_type() != "HEARTBEAT"]
+    assert rc_pulses(msgs) == [(1000,) * 4] and types == ["RC_CHANNELS_OVERRIDE", "COMMAND_LONG"]
+    # released by DISARMED, then an armed state (a new flight): ARM goes out and commands flow
+    b.on_flight_state("DISARMED", t + 1.0)
+    assert b.killed
+    b.on_flight_state("ARMED", t + 1.1)
+    assert not b.killed
+    assert [m.param1 for m in p.vehicle_msgs() if m.get_type() == "COMMAND_LONG"][-1] == 1.0
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), t + 1.2, t + 1.2)
+
+
+def test_kill_while_disarmed_is_released_by_the_next_arm():
+    p = Pair()
+    b = p.bridge
+    b.kill(1000.0)
+    assert b.killed
+    b.on_flight_state("ARMED", 1001.0)
+    assert not b.killed and b.armed
+
+
+def test_minimum_pulses_are_never_dropped_for_a_busy_link():
+    p = Pair()
+    b = p.bridge
+    b.on_flight_state("FLYING", 1000.0)
+    p.bridge_ep.transport.busy = lambda: True            # a serial radio whose buffer is full
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), 1000.0, 1000.0)        # a command: dropped, newest only
+    b.kill(1000.0)
+    assert rc_pulses(p.vehicle_msgs()) == [(1000,) * 4]
+
+
+def test_vehicle_state_is_what_the_controller_parses():
+    """The bridge writes it, the controller's parser (quad_sosm_control.safety) reads it: one contract."""
+    from quad_sosm_control.safety import VEHICLE_STATE_KEYS, VehicleState
+    p = Pair()
+    st, _ = make_stage(p)
+    b = p.bridge
+    t = time.time()
+    v = VehicleState.from_json(json.dumps(b.vehicle_state(t)))
+    assert tuple(b.vehicle_state(t)) == VEHICLE_STATE_KEYS
+    assert v.heartbeat_age_s is None and v.stage_armed is None and v.stage_state is None and not v.killed
+    b.tick(t)                                            # the bridge's heartbeat: the stage learns where we are
+    time.sleep(0.05)
+    st.step(t)                                           # the stage's first heartbeat
+    time.sleep(0.05)
+    b.tick(t + 0.01)
+    b.on_flight_state("ARMED", t + 0.01)
+    v = VehicleState.from_json(json.dumps(b.vehicle_state(t + 0.02)))
+    assert v.stage_state == "STANDBY" and v.stage_armed is False and v.arm_ack_pending
+    assert v.heartbeat_age_s == pytest.approx(0.01)
+    st.step(t + 0.02)                                    # handles ARM, acknowledges it
+    time.sleep(0.05)
+    b.tick(t + 0.03)
+    v = VehicleState.from_json(json.dumps(b.vehicle_state(t + 0.03)))
+    assert v.stage_armed is True and not v.arm_ack_pending    # from the acknowledgement, before a heartbeat
+    b.kill(t + 0.04)
+    assert VehicleState.from_json(json.dumps(b.vehicle_state(t + 0.04))).killed

@@ -274,3 +274,12 @@ def test_a_repeated_pose_waiting_for_its_twist_is_rejected_as_repeated():
     assert m.counters.rejected["repeated_stamp"] == 1 and m.counters.rejected["unpaired"] == 0
     st = m.on_twist(TwistIn(1.0, "world", (0, 0, 0), (0, 0, 0)))
     assert st.pos_enu == (0, 0, 1)                                           # the first one was kept
+
+
+def test_armed_on_the_ground_disarms_when_mocap_is_older_than_descend_after_s():
+    s = sup()
+    p = s.params
+    s.request_arm(0.0, [])
+    assert s.watchdog(1.0, p.descend_after_s, 0.0) is Failsafe.NONE and s.state is FlightState.ARMED
+    s.watchdog(1.0, p.descend_after_s + 0.01, 0.0)
+    assert s.state is FlightState.DISARMED and "disarmed: no motion capture for 0.51 s" in s.transitions[-1].reason

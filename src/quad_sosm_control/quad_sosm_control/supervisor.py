@@ -29,7 +29,9 @@ accepted sample:
 
 and straight to MOTORS_OFF beyond the first limit when the last known height was on the ground.
 Fresh samples during LEVEL_HOLD/DESCEND end the failsafe: the flight continues toward the
-active reference, with the SOSM restarted. In ARMED, stale mocap beyond the first limit disarms.
+active reference, with the SOSM restarted. In ARMED (on the ground, idling) mocap older than
+descend_after_s disarms: a scheduling hiccup of 0.1 s on a loaded ground station while the stage
+acknowledges ARM is no reason to disarm, and take-off needs fresh mocap anyway.
 Every transition has a reason, kept for logs and /diagnostics.
 """
 from __future__ import annotations
@@ -207,7 +209,7 @@ class Supervisor:
     def watchdog(self, t_s: float, mocap_age_s: float, last_z_enu: float | None) -> Failsafe:
         """Update the failsafe stage from the age of the last accepted mocap sample."""
         p = self.params
-        if self.state is FlightState.ARMED and mocap_age_s > p.level_after_s:
+        if self.state is FlightState.ARMED and mocap_age_s > p.descend_after_s:
             self._go(t_s, FlightState.DISARMED, Failsafe.NONE, f"disarmed: {self._age_text(mocap_age_s)}")
             return self.failsafe
         if self.state not in AIRBORNE:
