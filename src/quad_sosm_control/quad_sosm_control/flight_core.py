@@ -1,4 +1,4 @@
-"""Everything the controller node does, without ROS: mocap input -> supervisor -> reference ->
+"""Everything the controller node does, without ROS: mocap input -> supervisor and safety layer -> reference ->
 SOSM (paper frames) -> limited body wrench (FLU). The node only converts messages and publishes.
 
 Time: ``now_s`` and stamps are on the node's clock (ROS time, or /clock in simulation).

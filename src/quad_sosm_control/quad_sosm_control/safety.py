@@ -189,42 +189,40 @@ def interlocks(p: SafetyParams, ground_height_m: float, landed_height_m: float, 
         tilt = qt.tilt_rad(q_enu_flu)
         rows.append(Check("upright", tilt <= p.arm_tilt_max_rad,
                           f"tilt {math.degrees(tilt):.1f}° (limit {math.degrees(p.arm_tilt_max_rad):.1f}°)"))
-    need = p.require_vehicle_link
     fresh = vehicle is not None and now_s - vehicle.stamp_s <= p.vehicle_state_max_age_s
-    if not need:
-        rows.append(Check("vehicle_state", True, "not required (safety.require_vehicle_link false)"))
-        rows.append(Check("stage_heartbeat", True, "not required"))
-    elif vehicle is None:
-        rows.append(Check("vehicle_state", False, "no vehicle_state from the bridge received"))
-        rows.append(Check("stage_heartbeat", False, "unknown (no vehicle_state)"))
-    else:
-        age = now_s - vehicle.stamp_s
-        rows.append(Check("vehicle_state", fresh, f"from the bridge {age:.2f} s ago (limit {p.vehicle_state_max_age_s} s)"))
-        if vehicle.heartbeat_age_s is None:
-            rows.append(Check("stage_heartbeat", False, "no heartbeat from the vehicle's stage yet"))
-        else:
-            hb = vehicle.heartbeat_age_s + max(0.0, age)
-            rows.append(Check("stage_heartbeat", fresh and hb <= p.stage_heartbeat_max_age_s,
-                              f"last stage heartbeat {hb:.2f} s ago (limit {p.stage_heartbeat_max_age_s} s)"))
+
+    def link(names: tuple[str, ...], evaluate) -> list[Check]:
+        """The rows that need the vehicle link: not required, unknown, or ``evaluate(vehicle)``."""
+        if not p.require_vehicle_link:
+            return [Check(n, True, "not required (safety.require_vehicle_link false)") for n in names]
+        if vehicle is None:
+            return [Check(n, False, "no vehicle_state from the bridge received") for n in names]
+        return evaluate(vehicle)
+
+    def heartbeat(v: VehicleState) -> list[Check]:
+        age = now_s - v.stamp_s
+        rows = [Check("vehicle_state", fresh, f"from the bridge {age:.2f} s ago (limit {p.vehicle_state_max_age_s} s)")]
+        if v.heartbeat_age_s is None:
+            return rows + [Check("stage_heartbeat", False, "no heartbeat from the vehicle's stage yet")]
+        hb = v.heartbeat_age_s + max(0.0, age)
+        return rows + [Check("stage_heartbeat", fresh and hb <= p.stage_heartbeat_max_age_s,
+                             f"last stage heartbeat {hb:.2f} s ago (limit {p.stage_heartbeat_max_age_s} s)")]
+
+    def armed(v: VehicleState) -> list[Check]:
+        ok = bool(v.stage_armed) and not v.arm_ack_pending and fresh
+        return [Check("stage_armed", ok, "the stage has acknowledged ARM and reports armed" if ok else
+                      f"stage armed {v.stage_armed}, ARM acknowledgement "
+                      f"{'pending' if v.arm_ack_pending else 'not pending'}: wait for the stage"),
+                Check("not_killed", not v.killed, "the bridge's kill latch is released" if not v.killed
+                      else "the bridge is killed: disarm, then arm again")]
+    rows += link(("vehicle_state", "stage_heartbeat"), heartbeat)
     if vehicle is None or vehicle.battery_v is None:
         rows.append(Check("battery", True, "not reported by the stage"))
     else:
         rows.append(Check("battery", vehicle.battery_v >= p.battery_min_v,
                           f"{vehicle.battery_v:.2f} V (minimum {p.battery_min_v} V)"))
     if takeoff:
-        if not need:
-            rows.append(Check("stage_armed", True, "not required"))
-            rows.append(Check("not_killed", True, "not required"))
-        elif vehicle is None:
-            rows.append(Check("stage_armed", False, "unknown (no vehicle_state)"))
-            rows.append(Check("not_killed", False, "unknown (no vehicle_state)"))
-        else:
-            ok = bool(vehicle.stage_armed) and not vehicle.arm_ack_pending and fresh
-            rows.append(Check("stage_armed", ok, "the stage has acknowledged ARM and reports armed" if ok else
-                              f"stage armed {vehicle.stage_armed}, ARM acknowledgement "
-                              f"{'pending' if vehicle.arm_ack_pending else 'not pending'}: wait for the stage"))
-            rows.append(Check("not_killed", not vehicle.killed, "the bridge's kill latch is released" if not vehicle.killed
-                              else "the bridge is killed: disarm, then arm again"))
+        rows += link(("stage_armed", "not_killed"), armed)
     return rows
 
 
