@@ -537,3 +537,16 @@ def test_the_papers_loop_flown_on_purpose_is_not_tripped():
     plain = CrashDetector(dc.replace(cp.safety, acrobatics=False), cp.supervisor.landed_speed_mps)
     trip = next((t for t, *a in seen if plain.update(t, *a)), None)
     assert trip is not None and trip - loop[0][0] < 0.2          # rate beyond 10 rad/s for 0.1 s
+
+
+def test_the_mission_client_waits_for_the_vehicle_link_then_for_the_stage_to_acknowledge_arm():
+    """HIL: the controller refuses to arm before the stage beats and to take off before it acknowledged
+    ARM; the mission asks for neither before (a refusal would end it)."""
+    from helpers import mission_params
+    from quad_bringup.mission import Mission
+    m = Mission(mission_params())
+    assert m.step(0.0, "DISARMED", ZERO, True, link_ok=False, stage_armed=False) == []
+    assert [a.kind for a in m.step(0.1, "DISARMED", ZERO, True, link_ok=True, stage_armed=False)] == ["arm"]
+    assert m.step(0.2, "ARMED", ZERO, True, link_ok=True, stage_armed=False) == []
+    assert [a.kind for a in m.step(0.3, "ARMED", ZERO, True, link_ok=True, stage_armed=True)] == ["takeoff"]
+    assert m.failed is None

@@ -215,3 +215,11 @@ def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
     assert sim["stage_armed"] == "False" and sim["stage_pulses_us"] == "[1000.0, 1000.0, 1000.0, 1000.0]"
     link = s["diagnostics"]["quad_bridge: link"]
     assert link["killed"] == "True" and int(link["kills"]) == 1
+    # The bag replays through the controller core with the same answers to arm and take-off: the
+    # recorded vehicle_state goes in at its stamps (without it the replay refuses to arm).
+    from quad_bringup import config
+    from quad_flight_data.bag_reader import Bag
+    from quad_flight_data.rerun import rerun
+    rep = rerun(Bag(out / "bag"), config.load_controller([CONFIG / "controller_flight_75hz.yaml"]))
+    assert rep.requests >= 2 and rep.requests_changed == [], rep.requests_changed
+    assert rep.states_replayed[:4] == ["DISARMED", "ARMED", "TAKING_OFF", "FLYING"]

@@ -125,8 +125,8 @@ class LatencyProbe(Node):
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
                  controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
-        """``expect_vehicle``: a bridge flies the vehicle (HIL): take off only once its vehicle_state
-        says the stage has acknowledged ARM."""
+        """``expect_vehicle``: a bridge flies the vehicle (HIL): arm only once its vehicle_state says the
+        stage beats, take off only once it says the stage has acknowledged ARM."""
         super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.mission = mission
         self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
@@ -178,10 +178,13 @@ class MissionNode(Node):
         except ValueError:
             pass        # the controller counts and refuses it; the mission then waits
 
-    @property
-    def vehicle_ready(self) -> bool:
+    def vehicle_ready(self) -> tuple[bool, bool]:
+        """(the stage beats, the stage has acknowledged ARM), as the bridge says; both true without one."""
         v = self.vehicle
-        return not self.expect_vehicle or (v is not None and bool(v.stage_armed) and not v.arm_ack_pending)
+        if not self.expect_vehicle:
+            return True, True
+        return (v is not None and v.heartbeat_age_s is not None,
+                v is not None and bool(v.stage_armed) and not v.arm_ack_pending)
 
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = stamp_to_s(m.header.stamp)
@@ -270,7 +273,7 @@ class MissionNode(Node):
             # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
             # here is not enough: its own subscription may not be matched yet).
             mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
-            for a in self.mission.step(now, self.state, self.truth, mocap_ok, self.vehicle_ready):
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok, *self.vehicle_ready()):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name

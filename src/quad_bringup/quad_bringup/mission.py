@@ -92,11 +92,11 @@ class Mission:
             self.failed = f"{action.kind} refused: {reason}"
 
     def step(self, now: float, state: str, pos_enu: Vec3, mocap_ok: bool = True,
-             vehicle_ready: bool = True) -> list[Action]:
+             link_ok: bool = True, stage_armed: bool = True) -> list[Action]:
         """``state``: the controller's flight state; ``pos_enu``: ground truth; ``mocap_ok``: motion
-        capture reaches the controller (the mission arms only then); ``vehicle_ready``: the vehicle's
-        stage has acknowledged ARM (the controller refuses a take-off before; always true without a
-        bridge)."""
+        capture reaches the controller (the mission arms only then); ``link_ok``: the vehicle's stage
+        beats (the controller refuses to arm before); ``stage_armed``: the stage has acknowledged ARM
+        (the controller refuses a take-off before). Both always true without a bridge."""
         if self.done or self.failed:
             return []
         p = self.p
@@ -108,13 +108,13 @@ class Mission:
         if st == "arm":
             if self._t_stage is None:
                 self._t_stage = now
-            if not mocap_ok:
-                return self._timeout(now, "waiting for motion capture")
+            if not mocap_ok or not link_ok:
+                return self._timeout(now, "waiting for motion capture" if not mocap_ok else "waiting for the vehicle link")
             self._stage, self._t_stage = "armed", now
             self._begin("arm", now)
             return [Action("arm")]
         if st == "armed":
-            if state == "ARMED" and vehicle_ready:
+            if state == "ARMED" and stage_armed:
                 self._stage, self._t_stage = "takeoff", now
                 self._takeoff_xy = (pos_enu[0], pos_enu[1])
                 self._begin("takeoff", now)

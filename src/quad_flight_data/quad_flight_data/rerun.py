@@ -6,7 +6,9 @@ controller's request log (``/<controller>/requests``: arm, take-off, setpoints, 
 was applied, see ``quad_sosm_control.request_log``) and the ``command_pose``/``command_trajectory``
 messages it refers to, and the watchdog's own commands (a ``command_wrench`` whose stamp is no
 motion-capture stamp: the controller's clock at a failsafe tick), and the bridge's ``/vehicle_state``
-(arming interlocks, the kill), each applied at its own stamp (the bridge's clock, the controller's).
+(arming interlocks, the kill), each applied at its own stamp (the bridge's clock, the controller's):
+before the first sample stamped later, and before any request applied later (a take-off that waited
+for the stage's acknowledgement must see it, whatever sample it came after).
 
 Order: motion-capture messages by header stamp (pose before twist, as published), each handled at
 ``now`` = its stamp; each request right after the sample it names as ``after``; watchdog ticks at
@@ -219,7 +221,18 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     unplaced = [r for a, rs in by_after.items() if a is not None and a not in mocap_after for r in rs]
     rep.requests_unplaced = len(unplaced)
 
+    vs_next = 0
+
+    def vehicle_until(t: float) -> None:
+        nonlocal vs_next
+        while vs_next < len(vehicle_states) and vehicle_states[vs_next].stamp_s <= t:
+            v = vehicle_states[vs_next]
+            vs_next += 1
+            emit(core.on_vehicle_state(v, v.stamp_s))
+            note_state()
+
     def apply(r: Request) -> None:
+        vehicle_until(r.t_s)
         name = r.name
         if name == "emergency_stop":
             (ok, msg), cmd = core.emergency_stop(r.t_s)
@@ -244,14 +257,12 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                                         f"{'ok' if ok else 'refused'} ({msg})")
         note_state()
 
-    timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced]
-                   + [(v.stamp_s, v) for v in vehicle_states], key=lambda e: e[0])
+    timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced], key=lambda e: e[0])
 
-    def run_timed(t: float, r: Request | VehicleState | None) -> None:
+    def run_timed(t: float, r: Request | None) -> None:
+        vehicle_until(t)
         if r is None:
             emit(core.tick(t))
-        elif isinstance(r, VehicleState):
-            emit(core.on_vehicle_state(r, t))
         else:
             apply(r)
         note_state()
@@ -265,6 +276,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
         while ti < len(timed) and timed[ti][0] <= s:
             run_timed(*timed[ti])
             ti += 1
+        vehicle_until(s)
         stamp_ns_of[s] = t_ns
         if topic == t_pose:
             p, o = m.pose.position, m.pose.orientation
@@ -282,6 +294,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             progress(i / max(1, n))
     for e in timed[ti:]:
         run_timed(*e)
+    vehicle_until(math.inf)
     if recorded:
         # Compared over the window the recorder saw commands in: before it, the recorder had not yet
         # subscribed to command_wrench; after it, the controller had stopped while the sim (stopped
