@@ -45,7 +45,8 @@ from .request_log import Request
 from .safety import ARM_CHECKS, VehicleState
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
-             "input.world_frame_id", "input.velocity_source")
+             "input.world_frame_id", "input.velocity_source",
+             "safety.require_vehicle_link")     # a running real flight's interlock is not switched off
 
 
 class ControllerNode(Node):
