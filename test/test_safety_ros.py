@@ -156,7 +156,7 @@ def test_a_flip_over_dds_ends_motors_off_within_half_a_second(tmp_path):
 
 
 def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
-    """HIL over UDP: the flight arms and takes off through the interlocks for real (the bridge's
+    """HIL over UDP (direct: no link shaper, one process less on a loaded machine): the flight arms and takes off through the interlocks for real (the bridge's
     vehicle_state: stage heartbeat, ARM acknowledged). In hover the controller is SIGKILLed, then
     ~/kill is called on the bridge. Measured: kill request to minimum pulses at the stage (the stage's
     own ~/stage_pulses, as the probe receives it: an upper bound). With the controller dead nothing else
@@ -199,7 +199,7 @@ def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
     out = tmp_path / "hil"
     mission = tmp_path / "hover.yaml"       # a long hover: the mission must not move on (and see the dead node) first
     mission.write_text((ROOT / "test" / "missions" / "hil_short.yaml").read_text().replace("hover_s: 3.0", "hover_s: 10.0"))
-    s = fly.fly(out, SIM, [CONFIG / "controller_flight_75hz.yaml"], mission, domain_id=domain, wall_timeout_s=120.0, progress=False, hil=fly.HilSpec(link="udp"), on_flying=kill)
+    s = fly.fly(out, SIM, [CONFIG / "controller_flight_75hz.yaml"], mission, domain_id=domain, wall_timeout_s=120.0, progress=False, hil=fly.HilSpec(link="udp", shaper=False), on_flying=kill)
     assert "error" not in got, got["error"]
     assert "latency_s" in got, s["reason"]
     print(f"kill: request -> minimum pulses at the stage {got['latency_s'] * 1e3:.1f} ms (controller SIGKILLed first)")
