@@ -199,7 +199,10 @@ def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
     out = tmp_path / "hil"
     mission = tmp_path / "hover.yaml"       # a long hover: the mission must not move on (and see the dead node) first
     mission.write_text((ROOT / "test" / "missions" / "hil_short.yaml").read_text().replace("hover_s: 3.0", "hover_s: 10.0"))
-    s = fly.fly(out, SIM, [CONFIG / "controller_flight_75hz.yaml"], mission, domain_id=domain, wall_timeout_s=120.0, progress=False, hil=fly.HilSpec(link="udp", shaper=False), on_flying=kill)
+    # Tracking mode (what a real flight flies): it leaves the ground within ~0.2 s of the take-off, paper
+    # mode (eq. 44's lag) in ~0.7 s, during which a 0.1 s mocap stall of a loaded machine is motors off.
+    ctrl = [CONFIG / "controller_tracking_75hz.yaml"]
+    s = fly.fly(out, SIM, ctrl, mission, domain_id=domain, wall_timeout_s=120.0, progress=False, hil=fly.HilSpec(link="udp", shaper=False), on_flying=kill)
     assert "error" not in got, got["error"]
     assert "latency_s" in got, s["reason"]
     print(f"kill: request -> minimum pulses at the stage {got['latency_s'] * 1e3:.1f} ms (controller SIGKILLed first)")
@@ -220,6 +223,6 @@ def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
     from quad_bringup import config
     from quad_flight_data.bag_reader import Bag
     from quad_flight_data.rerun import rerun
-    rep = rerun(Bag(out / "bag"), config.load_controller([CONFIG / "controller_flight_75hz.yaml"]))
+    rep = rerun(Bag(out / "bag"), config.load_controller(ctrl))
     assert rep.requests >= 2 and rep.requests_changed == [], rep.requests_changed
     assert rep.states_replayed[:4] == ["DISARMED", "ARMED", "TAKING_OFF", "FLYING"]

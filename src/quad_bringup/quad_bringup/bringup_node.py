@@ -9,6 +9,7 @@ simulated seconds, like the vehicle.
 """
 from __future__ import annotations
 
+import json
 import math
 
 import time
@@ -27,8 +28,6 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
-
-from quad_sosm_control.safety import VehicleState
 
 from .mission import Action, Mission
 
@@ -125,8 +124,11 @@ class LatencyProbe(Node):
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
                  controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
-        """``expect_vehicle``: a bridge flies the vehicle (HIL): arm only once its vehicle_state says the
-        stage beats, take off only once it says the stage has acknowledged ARM."""
+        """``expect_vehicle``: a bridge flies the vehicle (HIL): arm only once the controller's ~/preflight
+        passes (its view of the bridge's vehicle_state: the stage beats), take off only once every row
+        passes (the stage has acknowledged ARM). The controller's own view, not this node's copy of
+        vehicle_state: the two subscriptions match at different moments (seen: arm refused, "no
+        vehicle_state received", while this node had one)."""
         super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.mission = mission
         self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
@@ -146,8 +148,9 @@ class MissionNode(Node):
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.expect_vehicle = expect_vehicle
-        self.vehicle: VehicleState | None = None
-        self.create_subscription(String, "vehicle_state", self._on_vehicle, LATCHED_QOS)
+        self.preflight_cli = self.create_client(Trigger, f"/{controller_node}/preflight")
+        self._preflight = (False, False)          # (arming would pass, take-off would pass)
+        self._preflight_next = -math.inf          # wall time of the next ~/preflight call
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
@@ -172,19 +175,21 @@ class MissionNode(Node):
         for st in m.status:
             self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
 
-    def _on_vehicle(self, m: String) -> None:
-        try:
-            self.vehicle = VehicleState.from_json(m.data)
-        except ValueError:
-            pass        # the controller counts and refuses it; the mission then waits
-
     def vehicle_ready(self) -> tuple[bool, bool]:
-        """(the stage beats, the stage has acknowledged ARM), as the bridge says; both true without one."""
-        v = self.vehicle
+        """(arming would pass, take-off would pass) by the controller's ~/preflight, polled every 0.1 s;
+        both true without a bridge."""
         if not self.expect_vehicle:
             return True, True
-        return (v is not None and v.heartbeat_age_s is not None,
-                v is not None and bool(v.stage_armed) and not v.arm_ack_pending)
+        if time.monotonic() >= self._preflight_next and self.preflight_cli.service_is_ready():
+            self._preflight_next = math.inf          # one call at a time
+
+            def done(f):
+                r = f.result()
+                self._preflight = (bool(r and r.success),
+                                   bool(r and r.success and all(row["ok"] for row in json.loads(r.message))))
+                self._preflight_next = time.monotonic() + 0.1
+            self.preflight_cli.call_async(Trigger.Request()).add_done_callback(done)
+        return self._preflight
 
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = stamp_to_s(m.header.stamp)
