@@ -9,6 +9,7 @@ simulated seconds, like the vehicle.
 """
 from __future__ import annotations
 
+import json
 import math
 
 import time
@@ -122,7 +123,12 @@ class LatencyProbe(Node):
 
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
-                 controller_node: str = "sosm_controller", use_sim_time: bool = True):
+                 controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
+        """``expect_vehicle``: a bridge flies the vehicle (HIL): arm only once the controller's ~/preflight
+        passes (its view of the bridge's vehicle_state: the stage beats), take off only once every row
+        passes (the stage has acknowledged ARM). The controller's own view, not this node's copy of
+        vehicle_state: the two subscriptions match at different moments (seen: arm refused, "no
+        vehicle_state received", while this node had one)."""
         super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.mission = mission
         self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
@@ -141,6 +147,10 @@ class MissionNode(Node):
         self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.expect_vehicle = expect_vehicle
+        self.preflight_cli = self.create_client(Trigger, f"/{controller_node}/preflight")
+        self._preflight = (False, False)          # (arming would pass, take-off would pass)
+        self._preflight_next = -math.inf          # wall time of the next ~/preflight call
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
@@ -164,6 +174,22 @@ class MissionNode(Node):
     def _on_diag(self, m: DiagnosticArray) -> None:
         for st in m.status:
             self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def vehicle_ready(self) -> tuple[bool, bool]:
+        """(arming would pass, take-off would pass) by the controller's ~/preflight, polled every 0.1 s;
+        both true without a bridge."""
+        if not self.expect_vehicle:
+            return True, True
+        if time.monotonic() >= self._preflight_next and self.preflight_cli.service_is_ready():
+            self._preflight_next = math.inf          # one call at a time
+
+            def done(f):
+                r = f.result()
+                self._preflight = (bool(r and r.success),
+                                   bool(r and r.success and all(row["ok"] for row in json.loads(r.message))))
+                self._preflight_next = time.monotonic() + 0.1
+            self.preflight_cli.call_async(Trigger.Request()).add_done_callback(done)
+        return self._preflight
 
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = stamp_to_s(m.header.stamp)
@@ -252,7 +278,7 @@ class MissionNode(Node):
             # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
             # here is not enough: its own subscription may not be matched yet).
             mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
-            for a in self.mission.step(now, self.state, self.truth, mocap_ok):
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok, *self.vehicle_ready()):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name

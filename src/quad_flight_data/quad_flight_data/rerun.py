@@ -5,7 +5,10 @@ Inputs taken from the bag: the motion capture (``/vrpn_mocap/<rigid_body>/pose``
 controller's request log (``/<controller>/requests``: arm, take-off, setpoints, ... with the moment each
 was applied, see ``quad_sosm_control.request_log``) and the ``command_pose``/``command_trajectory``
 messages it refers to, and the watchdog's own commands (a ``command_wrench`` whose stamp is no
-motion-capture stamp: the controller's clock at a failsafe tick).
+motion-capture stamp: the controller's clock at a failsafe tick), and the bridge's ``/vehicle_state``
+(arming interlocks, the kill), each applied at its own stamp (the bridge's clock, the controller's):
+before the first sample stamped later, and before any request applied later (a take-off that waited
+for the stage's acknowledgement must see it, whatever sample it came after).
 
 Order: motion-capture messages by header stamp (pose before twist, as published), each handled at
 ``now`` = its stamp; each request right after the sample it names as ``after``; watchdog ticks at
@@ -26,6 +29,7 @@ from quad_common.stamps import stamp_to_ns, stamp_to_s
 from quad_sosm_control.flight_core import Command, ControllerParams, FlightCore
 from quad_sosm_control.mocap_input import PoseIn, TwistIn
 from quad_sosm_control.request_log import Request
+from quad_sosm_control.safety import VehicleState
 
 from .bag_format import BagError
 from .bag_reader import Bag
@@ -140,8 +144,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     signals: dict[str, dict[int, tuple[float, float, float]]] = {s: {} for s in SIGNALS}
     requests: list[Request] = []
     setpoint_msgs: dict[tuple[str, int], object] = {}
+    vehicle_states: list[VehicleState] = []
     topics = [t for t in [t_pose, t_twist, t_req, t_cmd, "/command_pose", "/command_trajectory",
-                          "/flight_state", *t_sig.values()] if t in bag.topics]
+                          "/flight_state", "/vehicle_state", *t_sig.values()] if t in bag.topics]
     for topic, t_ns, msg in bag.decoded(topics):
         if topic in (t_pose, t_twist):
             mocap.append((stamp_to_ns(msg.header.stamp), 0 if topic == t_pose else 1, topic, msg))
@@ -157,6 +162,11 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             setpoint_msgs[(topic[1:], stamp_to_ns(msg.header.stamp))] = msg
         elif topic == "/flight_state":
             rep.states_recorded.append(msg.data)
+        elif topic == "/vehicle_state":
+            try:
+                vehicle_states.append(VehicleState.from_json(msg.data))
+            except ValueError as e:
+                rep.warnings.append(f"/vehicle_state: {e}")
         else:
             name = topic.rsplit("/", 1)[1]
             v = msg.vector
@@ -211,7 +221,18 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     unplaced = [r for a, rs in by_after.items() if a is not None and a not in mocap_after for r in rs]
     rep.requests_unplaced = len(unplaced)
 
+    vs_next = 0
+
+    def vehicle_until(t: float) -> None:
+        nonlocal vs_next
+        while vs_next < len(vehicle_states) and vehicle_states[vs_next].stamp_s <= t:
+            v = vehicle_states[vs_next]
+            vs_next += 1
+            emit(core.on_vehicle_state(v, v.stamp_s))
+            note_state()
+
     def apply(r: Request) -> None:
+        vehicle_until(r.t_s)
         name = r.name
         if name == "emergency_stop":
             (ok, msg), cmd = core.emergency_stop(r.t_s)
@@ -239,6 +260,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     timed = sorted([(ns * 1e-9, None) for ns in ticks] + [(r.t_s, r) for r in unplaced], key=lambda e: e[0])
 
     def run_timed(t: float, r: Request | None) -> None:
+        vehicle_until(t)
         if r is None:
             emit(core.tick(t))
         else:
@@ -254,6 +276,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
         while ti < len(timed) and timed[ti][0] <= s:
             run_timed(*timed[ti])
             ti += 1
+        vehicle_until(s)
         stamp_ns_of[s] = t_ns
         if topic == t_pose:
             p, o = m.pose.position, m.pose.orientation
@@ -271,6 +294,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             progress(i / max(1, n))
     for e in timed[ti:]:
         run_timed(*e)
+    vehicle_until(math.inf)
     if recorded:
         # Compared over the window the recorder saw commands in: before it, the recorder had not yet
         # subscribed to command_wrench; after it, the controller had stopped while the sim (stopped
