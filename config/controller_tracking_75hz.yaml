@@ -11,12 +11,22 @@ sosm_controller:
     mode: tracking                      # paper: eqs. 38/44 as written | tracking: docs/tracking-mode.md
     input:
       world_frame_id: world
-      velocity_source: twist            # twist | pose_difference (mocap servers without velocities)
-      twist_angular_frame: body         # world | body: frame of the twist's angular velocity
+      velocity_source: auto             # twist | pose_difference | auto: pose differences until a twist arrives
+      twist_angular_frame: world        # as vrpn_mocap publishes it (world | body)
       pair_tolerance_s: 0.002
       velocity_filter_tau_s: 0.02
       max_quaternion_norm_error: 0.05
       max_sample_gap_s: 0.1
+      pending_depth: 5                  # poses/twists waiting for their partner (vrpn_mocap: KEEP_LAST 5)
+      min_difference_interval_s: 0.002  # pose differences over at least this (driver bursts: µs apart)
+      max_stamp_offset_s: 0.5           # |stamp - local clock - offset| above this: rejected (stamp_offset)
+      estimate_stamp_offset: false      # true: remove a constant offset (vrpn_mocap use_vrpn_timestamps)
+      stamp_offset_window: 32           # offset estimate: median of the last 32 poses
+      arena_min_enu_m: [-30.0, -30.0, -2.0]   # what the mocap volume can report (not the geofence)
+      arena_max_enu_m: [30.0, 30.0, 30.0]
+      max_speed_mps: 20.0               # faster: implausible (twist or pose difference)
+      max_angular_rate_rps: 35.0        # ~2000 deg/s
+      max_jump_m: 0.1                   # position step beyond this + max_speed_mps x interval: implausible
     gains:
       kd_diag: [0.04, 0.04, 0.06]       # K_d [N m s/rad]: K_d T/J ~ 0.25 at 75 Hz (0.08 flies the 1 Hz circle better, but its delay margin is 6 ms)
       gamma_diag: [0.001, 0.001, 0.001]

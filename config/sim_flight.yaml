@@ -31,7 +31,12 @@ quad_sim:
       dropout_probability: 0.0
       outage_start_s: 0.0
       outage_duration_s: 0.0
-      twist_angular_frame: body
+      twist_angular_frame: world  # as vrpn_mocap: axis-angle of VRPN's vel_quat, world frame
+      stream_velocity: true       # false: a server without velocities (no twist topic at all)
+      driver_poll_hz: 100.0       # vrpn_mocap update_freq: faster servers arrive in bursts
+      driver_message_spacing_s: 2.0e-6
+      stamps: driver              # driver: its clock at publication (default) | server: use_vrpn_timestamps
+      server_clock_offset_s: 0.0  # stamps: server: the mocap PC's clock minus this computer's
       seed: 1
     actuator_input: wrench        # wrench: command_wrench -> the vehicle's mixer | mavlink: the PWM stage (HIL)
     # Emulated onboard PWM stage (actuator_input: mavlink). Its ESC/rotor curve is the vehicle's *true*

@@ -17,25 +17,33 @@ LEVEL = (1.0, 0.0, 0.0, 0.0)
 
 
 def inp(**over):
+    over.setdefault("velocity_source", "twist")
     return MocapInput(dataclasses.replace(ctrl_params().input, **over))
+
+
+def feed(m, msg, rx_s=None):
+    """Deliver a pose or twist received at its stamp (or at ``rx_s``) with the local clock reading that."""
+    rx = msg.stamp_s if rx_s is None else rx_s
+    rx = rx if math.isfinite(rx) else 0.0
+    return (m.on_pose if isinstance(msg, PoseIn) else m.on_twist)(msg, rx, rx)
 
 
 # --- mocap input --------------------------------------------------------------------------------
 def test_pose_and_twist_pair_by_stamp_in_either_order():
     m = inp()
-    assert m.on_pose(PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is None
-    st = m.on_twist(TwistIn(1.0005, "world", (0.1, 0, 0), (0, 0, 0.2)))
+    assert feed(m, PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is None
+    st = feed(m, TwistIn(1.0005, "world", (0.1, 0, 0), (0, 0, 0.2)))
     assert st is not None and st.vel_enu == (0.1, 0, 0) and st.omega_flu == pytest.approx((0, 0, 0.2))
-    assert m.on_twist(TwistIn(1.02, "world", (0.2, 0, 0), (0, 0, 0))) is None
-    st = m.on_pose(PoseIn(1.02, "world", (0, 0, 1), LEVEL))
+    assert feed(m, TwistIn(1.02, "world", (0.2, 0, 0), (0, 0, 0))) is None
+    st = feed(m, PoseIn(1.02, "world", (0, 0, 1), LEVEL))
     assert st.vel_enu == (0.2, 0, 0) and st.dt_s == pytest.approx(0.02)
 
 
 def test_world_frame_angular_velocity_is_turned_into_the_body():
     m = inp(twist_angular_frame="world")
     yaw90 = qt.from_axis_angle((0, 0, 1), math.pi / 2)
-    m.on_pose(PoseIn(1.0, "world", (0, 0, 1), yaw90))
-    st = m.on_twist(TwistIn(1.0, "world", (0, 0, 0), (0.0, 1.0, 0.0)))
+    feed(m, PoseIn(1.0, "world", (0, 0, 1), yaw90))
+    st = feed(m, TwistIn(1.0, "world", (0, 0, 0), (0.0, 1.0, 0.0)))
     assert st.omega_flu == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
 
 
@@ -49,17 +57,17 @@ def test_world_frame_angular_velocity_is_turned_into_the_body():
 ])
 def test_bad_poses_are_rejected_and_counted(pose, reason):
     m = inp(velocity_source="pose_difference")
-    assert m.on_pose(PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is not None
-    assert m.on_pose(pose) is None
+    assert feed(m, PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is not None
+    assert feed(m, pose) is None
     assert m.counters.rejected[reason] == 1 and m.counters.rejected_total == 1
-    assert m.on_pose(PoseIn(3.0, "world", (0, 0, 1), LEVEL)) is not None   # good input resumes
+    assert feed(m, PoseIn(3.0, "world", (0, 0, 1), LEVEL)) is not None   # good input resumes
 
 
 def test_quaternion_sign_is_made_continuous():
     m = inp(velocity_source="pose_difference")
     q = qt.from_axis_angle((1, 0, 0), 0.3)
-    a = m.on_pose(PoseIn(1.0, "world", (0, 0, 1), q))
-    b = m.on_pose(PoseIn(1.01, "world", (0, 0, 1), tuple(-c for c in q)))
+    a = feed(m, PoseIn(1.0, "world", (0, 0, 1), q))
+    b = feed(m, PoseIn(1.01, "world", (0, 0, 1), tuple(-c for c in q)))
     assert b.q_enu_flu == pytest.approx(a.q_enu_flu)
 
 
@@ -72,7 +80,7 @@ def test_pose_difference_velocity_against_a_known_motion():
     for k in range(200):
         t = k / 75
         q = (r0 * Rotation.from_rotvec(w * t)).as_quat(scalar_first=True)
-        st = m.on_pose(PoseIn(t, "world", tuple(v * t), tuple(q)))
+        st = feed(m, PoseIn(t, "world", tuple(v * t), tuple(q)))
     assert st.vel_enu == pytest.approx(tuple(v), abs=1e-9)
     assert st.omega_flu == pytest.approx(tuple(w), abs=1e-9)
 
@@ -208,12 +216,13 @@ def test_offline_watchdog_brings_the_vehicle_down_with_motors_off():
     f.run_until(16.0)
     tr = [t for t in f.core.supervisor.transitions if "failsafe" in t.reason]
     p = f.core.params.supervisor
-    last_stamp = 10.0 - 1 / 75      # the last sample before the outage (75 Hz grid from 0)
+    last_rx = f.core.input.last.rx_s    # when the last sample before the outage was received
+    assert 10.0 < last_rx < 10.03       # captured before 10 s, + 10 ms latency, + the driver's 10 ms poll
     got = {t.new.split("/")[1]: t.t_s for t in tr}
     for stage, limit in (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s),
                          ("MOTORS_OFF", p.motors_off_after_s)):
-        # one watchdog period (10 ms) and the sample grid (13 ms) of slack
-        assert got[stage] - last_stamp == pytest.approx(limit, abs=0.03), (stage, got)
+        # on receive time: late by at most one watchdog period (10 ms)
+        assert 0.0 < got[stage] - last_rx - limit <= 0.01 + 1e-9, (stage, got)
     s = f.sim.state
     assert f.core.state is FlightState.DISARMED and f.sim.plant.on_ground
     assert f.sim.motors.thrust_n == pytest.approx([0.0] * 4, abs=1e-6)
@@ -263,8 +272,8 @@ def test_a_short_mocap_stall_during_take_off_does_not_end_the_take_off_low():
 
 def test_a_repeated_pose_waiting_for_its_twist_is_rejected_as_repeated():
     m = inp()
-    assert m.on_pose(PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is None        # waits for its twist
-    assert m.on_pose(PoseIn(1.0, "world", (5, 5, 5), LEVEL)) is None        # same stamp again
+    assert feed(m, PoseIn(1.0, "world", (0, 0, 1), LEVEL)) is None        # waits for its twist
+    assert feed(m, PoseIn(1.0, "world", (5, 5, 5), LEVEL)) is None        # same stamp again
     assert m.counters.rejected["repeated_stamp"] == 1 and m.counters.rejected["unpaired"] == 0
-    st = m.on_twist(TwistIn(1.0, "world", (0, 0, 0), (0, 0, 0)))
+    st = feed(m, TwistIn(1.0, "world", (0, 0, 0), (0, 0, 0)))
     assert st.pos_enu == (0, 0, 1)                                           # the first one was kept

@@ -72,7 +72,7 @@ def run_sensor(p, seconds, state=None):
 
 
 def test_mocap_rate_latency_and_order():
-    p = sim_params().mocap
+    p = dataclasses.replace(sim_params().mocap, driver_poll_hz=0.0)       # the sensor alone, no driver poll
     s, out = run_sensor(dataclasses.replace(p, jitter_s=0.002), 2.0)
     stamps = [o.stamp_s for o in out]
     assert len(out) == pytest.approx(2.0 * 75, abs=2)
@@ -82,6 +82,48 @@ def test_mocap_rate_latency_and_order():
     lat = [o.release_s - o.stamp_s for o in out]
     assert min(lat) >= 0.010 - 1e-12 and max(lat) <= 0.010 + 3 * 0.002 + 1e-9
     assert statistics.mean(np.diff(stamps)) == pytest.approx(1 / 75, rel=0.02)
+
+
+@pytest.mark.parametrize("rate_hz", [75.0, 120.0, 240.0])
+def test_the_driver_publishes_at_its_100_hz_poll_in_bursts_with_its_own_stamps(rate_hz):
+    """vrpn_mocap (src/client.cpp): a 100 Hz wall timer runs connection->mainloop(), which hands over every
+    pending report at once; each message is stamped with the driver's clock when it is handled
+    (src/tracker.cpp GetTimestamp). Hand-derived: a sample reaches the driver 10 ms after capture, so it is
+    published at the first 10 ms instant at or after capture + 10 ms; messages of one poll are
+    driver_message_spacing_s apart, pose before twist of each report."""
+    p = dataclasses.replace(sim_params().mocap, rate_hz=rate_hz, jitter_s=0.0)
+    _, out = run_sensor(p, 2.0)
+    assert len(out) == pytest.approx(2.0 * rate_hz, abs=8)        # less the ~20 ms still on their way
+    sp = p.driver_message_spacing_s
+    bursts = {}
+    for o in out:
+        expect = math.ceil((o.stamp_s + p.latency_s) * 100 - 1e-9) / 100
+        assert o.release_s == pytest.approx(expect, abs=1e-12)
+        bursts.setdefault(o.release_s, []).append(o)
+    for t, b in bursts.items():
+        for i, o in enumerate(b):
+            assert o.pose_stamp_s == pytest.approx(t + 2 * i * sp, abs=1e-12)
+            assert o.twist_stamp_s == pytest.approx(t + (2 * i + 1) * sp, abs=1e-12)
+    sizes = [len(b) for b in bursts.values()]
+    # 75 Hz: never two reports in one poll; 120 Hz: every fifth poll has two; 240 Hz: two or three per poll
+    assert max(sizes) == {75.0: 1, 120.0: 2, 240.0: 3}[rate_hz]
+    if rate_hz == 120.0:
+        assert sizes.count(2) / len(sizes) == pytest.approx(0.2, abs=0.02)
+
+
+def test_server_stamps_are_capture_times_on_the_mocap_pcs_clock():
+    p = dataclasses.replace(sim_params().mocap, stamps="server", server_clock_offset_s=-3.0, jitter_s=0.0)
+    _, out = run_sensor(p, 0.5)
+    assert out and all(o.pose_stamp_s == o.twist_stamp_s == pytest.approx(o.stamp_s - 3.0, abs=1e-12) for o in out)
+
+
+def test_the_angular_velocity_is_published_in_the_world_frame():
+    """A body rate of 0.5 rad/s about body x, the body yawed 90°: in the world frame it is about world y."""
+    p = dataclasses.replace(sim_params().mocap, angular_velocity_noise_rps=0.0)
+    c = math.sqrt(0.5)
+    st = PlantState((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (c, 0.0, 0.0, c), (0.5, 0.0, 0.0))
+    _, out = run_sensor(p, 0.2, st)
+    assert out and all(o.omega == pytest.approx((0.0, 0.5, 0.0), abs=1e-12) for o in out)
 
 
 def test_mocap_noise_has_the_configured_deviation_and_is_seeded():

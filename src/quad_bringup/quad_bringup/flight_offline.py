@@ -29,8 +29,9 @@ class FlightLog:
 
 
 def pose_twist(sample, frame_id: str) -> tuple[PoseIn, TwistIn]:
-    return (PoseIn(sample.stamp_s, frame_id, sample.pos_w, sample.q_wb),
-            TwistIn(sample.stamp_s, frame_id, sample.vel_w, sample.omega))
+    """The messages the driver publishes for a sample, with its stamps (sim clock)."""
+    return (PoseIn(sample.pose_stamp_s, frame_id, sample.pos_w, sample.q_wb),
+            TwistIn(sample.twist_stamp_s, frame_id, sample.vel_w, sample.omega))
 
 
 class OfflineFlight:
@@ -56,15 +57,18 @@ class OfflineFlight:
 
     def run_until(self, t_end_s: float, on_step=None) -> None:
         """Advance to ``t_end_s``: mocap samples are delivered as they are released (pose, then twist),
-        each answered by the controller at once; the watchdog ticks at its period."""
+        each answered by the controller at once (received, on the simulated clock, at the instant the
+        driver publishes it); the watchdog ticks at its period."""
         period = self.core.params.watchdog_period_s
         while self.sim.t_s < t_end_s - 1e-9:
             limit = min(t_end_s, self._next_tick)
+            twists = self.sim.params.mocap.stream_velocity
             for s in self.sim.advance_to_next_event(limit):
                 pose, twist = pose_twist(s, self.frame_id)
                 now = self.sim.t_s
-                self._apply(self.core.on_pose(pose, now))
-                self._apply(self.core.on_twist(twist, now))
+                self._apply(self.core.on_pose(pose, now, now))
+                if twists:
+                    self._apply(self.core.on_twist(twist, now, now))
             if self.sim.t_s >= self._next_tick - 1e-9:
                 self._apply(self.core.tick(self.sim.t_s))
                 self._next_tick += period

@@ -34,8 +34,10 @@ from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the no
 T = TypeVar("T")
 
 # QoS of the suite's interfaces, in one place so that publishers and subscribers agree.
-MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
-                       durability=DurabilityPolicy.VOLATILE)            # as vrpn_mocap: newest pose only
+# vrpn_mocap publishes with rclcpp::SensorDataQoS (BEST_EFFORT, VOLATILE, KEEP_LAST 5); depth 5 on our side
+# too, so that a burst of poses from its 100 Hz poll (a 120-360 Hz server) is not overwritten in the queue.
+MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=5,
+                       durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
 
 

@@ -126,7 +126,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     t_pose, t_twist = f"/vrpn_mocap/{rb}/pose", f"/vrpn_mocap/{rb}/twist"
     t_req, t_cmd = f"/{controller_node}/requests", "/command_wrench"
     t_sig = {s: f"/{controller_node}/{s}" for s in SIGNALS}
-    needed = [t_pose, t_cmd] + ([t_twist] if params.input.velocity_source == "twist" else [])
+    uses_twist = params.input.velocity_source == "twist" or (params.input.velocity_source == "auto"
+                                                              and t_twist in bag.topics)
+    needed = [t_pose, t_cmd] + ([t_twist] if uses_twist else [])
     missing = [t for t in needed if t not in bag.topics]
     if missing:
         raise BagError(f"{bag.path}: cannot replay through the controller: topics {missing} are not in the bag")
@@ -164,7 +166,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
     rep.warnings.extend(bag.warnings)
     mocap.sort(key=lambda e: (e[0], e[1]))
     if mocap:       # commands from before the recorder had all of the motion capture cannot be replayed
-        kinds = {0} | ({1} if params.input.velocity_source == "twist" else set())
+        kinds = {0} | ({1} if uses_twist else set())
         seen: dict[int, set] = {}
         for ns, k, _, _ in mocap:
             seen.setdefault(ns, set()).add(k)
@@ -257,10 +259,10 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
         stamp_ns_of[s] = t_ns
         if topic == t_pose:
             p, o = m.pose.position, m.pose.orientation
-            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), s))
+            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), s, s))
         else:
             v, w = m.twist.linear, m.twist.angular
-            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), s))
+            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), s, s))
         note_state()
         last = core.input.last
         if last is not None and last.stamp_s != last_seen:

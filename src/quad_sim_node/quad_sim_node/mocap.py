@@ -1,13 +1,23 @@
-"""Motion-capture sensor model: what a Vicon/OptiTrack + vrpn_mocap chain delivers.
+"""Motion-capture sensor model: what a Vicon/OptiTrack server + the vrpn_mocap driver deliver.
 
 Samples are captured at ``rate_hz`` (at the first plant step at or after each sample instant) and
-released ``latency_s`` (+ jitter) later, never out of order. Each sample carries its capture time as
-stamp. Noise is white and seeded: position [m], attitude (a small rotation about a random axis,
-applied in the body frame) [rad], velocity [m/s], angular velocity [rad/s]. Samples are lost at
-random (``dropout_probability``) and during a scheduled outage window.
+reach the driver ``latency_s`` (+ jitter) later, never out of order. The driver, as vrpn_mocap
+(src/client.cpp, src/tracker.cpp): polls VRPN from a ``driver_poll_hz`` timer (its ``update_freq``,
+100 Hz) and publishes every pending report at the poll instant, so a faster server gives bursts of
+two or more poses published microseconds apart (``driver_message_spacing_s`` per message, pose then
+twist of each report, in report order); stamps are the driver's clock at publication (``stamps:
+driver``, its default) or the mocap PC's clock at the report (``server``, use_vrpn_timestamps), here
+the capture time plus ``server_clock_offset_s``. The angular velocity is the axis-angle of VRPN's
+vel_quat over vel_quat_dt, with q(t+dt) = vel_quat ⊗ q(t): world frame (``twist_angular_frame``). A
+server that streams no velocities (``stream_velocity: false``) gives no twist at all.
+
+Noise is white and seeded: position [m], attitude (a small rotation about a random axis, applied in
+the body frame) [rad], velocity [m/s], angular velocity [rad/s]. Samples are lost at random
+(``dropout_probability``) and during a scheduled outage window.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from collections import deque
@@ -35,8 +45,20 @@ class MocapParams(Validated):
     dropout_probability: float = param("probability that a sample is lost", "", lo=0.0, hi=1.0)
     outage_start_s: float = param("start of a window with no samples at all (simulated time)", "s", lo=0.0)
     outage_duration_s: float = param("length of that window (0: none)", "s", lo=0.0)
-    twist_angular_frame: str = param("frame of the published angular velocity", choices=("world", "body"))
-    seed: int = param("random seed of noise and dropouts", "", lo=0)
+    twist_angular_frame: str = param("frame of the published angular velocity (vrpn_mocap: world)",
+                                     choices=("world", "body"))
+    stream_velocity: bool = param("the server streams velocities: the driver publishes a twist topic (created "
+                                  "at the first twist, as vrpn_mocap does); false: no twist topic at all")
+    driver_poll_hz: float = param("the driver's poll rate (vrpn_mocap update_freq): reports are published at its "
+                                  "instants, in bursts when the server is faster (0: at once)", "Hz",
+                                  lo=0.0, hi=10000.0)
+    driver_message_spacing_s: float = param("time between two messages the driver publishes in one poll (their "
+                                            "stamps differ by this with driver stamps)", "s", lo=0.0, hi=0.001)
+    stamps: str = param("'driver': the driver's clock at publication (vrpn_mocap default); 'server': the mocap "
+                        "PC's clock at capture (use_vrpn_timestamps)", choices=("driver", "server"))
+    server_clock_offset_s: float = param("the mocap PC's clock minus the local clock (stamps: server)", "s",
+                                         lo=-1.0e6, hi=1.0e6)
+    seed: int = param("random seed of noise and dropouts", "", lo=0, hi=2 ** 31 - 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,11 +66,13 @@ class MocapSample:
     """One motion-capture sample, world ENU / body FLU."""
 
     stamp_s: float     # capture time [s]
-    release_s: float   # publication time [s]
+    release_s: float   # publication time [s] (the driver's poll instant)
     pos_w: Vec3        # [m]
     q_wb: Quat         # body FLU -> world ENU
     vel_w: Vec3        # [m/s]
     omega: Vec3        # [rad/s], in world or body frame as MocapParams.twist_angular_frame says
+    pose_stamp_s: float = 0.0    # header stamps as the driver publishes them [s, sim clock + offset]
+    twist_stamp_s: float = 0.0
 
 
 def _qmul(p: Quat, q: Quat) -> Quat:
@@ -71,6 +95,8 @@ class MocapSensor:
         self._next_index = int(math.ceil(t0_s * params.rate_hz - 1e-9))
         self._queue: deque[MocapSample] = deque()
         self._last_release = -math.inf
+        self._burst_at = -math.inf       # publication instant of the current burst, and messages in it
+        self._burst_n = 0
         self.captured = 0
         self.dropped = 0
 
@@ -108,6 +134,8 @@ class MocapSensor:
         extra = min(abs(g(0, p.jitter_s)), 3 * p.jitter_s) if p.jitter_s else 0.0
         release = max(t_s + p.latency_s + extra, self._last_release)
         self._last_release = release
+        if p.driver_poll_hz > 0.0:       # published at the driver's next poll instant
+            release = math.ceil(release * p.driver_poll_hz - 1e-9) / p.driver_poll_hz
         self._queue.append(MocapSample(t_s, release, pos, q, vel, w))
         self.captured += 1
 
@@ -117,6 +145,16 @@ class MocapSensor:
 
     def released(self, t_s: float) -> list[MocapSample]:
         out = []
+        p = self.params
         while self._queue and self._queue[0].release_s <= t_s + 1e-12:
-            out.append(self._queue.popleft())
+            s = self._queue.popleft()
+            if s.release_s != self._burst_at:
+                self._burst_at, self._burst_n = s.release_s, 0
+            if p.stamps == "server":
+                ps = ts = s.stamp_s + p.server_clock_offset_s
+            else:
+                ps = s.release_s + self._burst_n * p.driver_message_spacing_s
+                ts = ps + p.driver_message_spacing_s
+            self._burst_n += 2
+            out.append(dataclasses.replace(s, pose_stamp_s=ps, twist_stamp_s=ts))
         return out

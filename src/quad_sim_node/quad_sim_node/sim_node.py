@@ -1,8 +1,11 @@
 """ROS 2 simulator node: impersonates vrpn_mocap and closes the loop. The only file here touching rclpy.
 
 Topics:
-  out  /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
-  out  /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; angular in mocap.twist_angular_frame)
+  out  /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (SensorDataQoS: BEST_EFFORT, KEEP_LAST 5,
+                                                                    frame world), as vrpn_mocap publishes it
+  out  /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; angular in mocap.twist_angular_frame,
+                                       world as vrpn_mocap; created at the first twist, never without
+                                       mocap.stream_velocity; see mocap.py for bursts and stamps)
   out  ~/odom        nav_msgs/Odometry             ground truth (twist in the body frame, as Odometry says)
   out  ~/motors      sensor_msgs/JointState        actual per-motor thrust [N] in ``effort`` (motor1..4),
                                                  stamped with simulated time
@@ -58,7 +61,7 @@ class SimNode(Node):
         self.lockstep = p.mode == "lockstep"
         base = f"/vrpn_mocap/{p.rigid_body}"
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
-        self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
+        self.pub_twist = None          # created at the first twist, as vrpn_mocap does
         self.pub_odom = self.create_publisher(Odometry, "~/odom", 10)
         self.pub_motors = self.create_publisher(JointState, "~/motors", 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
@@ -110,18 +113,22 @@ class SimNode(Node):
     def publish_samples(self, samples) -> None:
         p = self.params.value
         for s in samples:
-            t = self._epoch + s.stamp_s
             m = PoseStamped()
-            set_stamp(m.header.stamp, t)
+            set_stamp(m.header.stamp, self._epoch + s.pose_stamp_s)
             m.header.frame_id = p.world_frame_id
             m.pose.position.x, m.pose.position.y, m.pose.position.z = s.pos_w
             m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = s.q_wb
-            tw = TwistStamped()
-            tw.header = m.header
-            tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = s.vel_w
-            tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = s.omega
             self.pub_pose.publish(m)
-            self.pub_twist.publish(tw)
+            if p.mocap.stream_velocity:
+                if self.pub_twist is None:
+                    self.pub_twist = self.create_publisher(TwistStamped, f"/vrpn_mocap/{p.rigid_body}/twist",
+                                                           MOCAP_QOS)
+                tw = TwistStamped()
+                set_stamp(tw.header.stamp, self._epoch + s.twist_stamp_s)
+                tw.header.frame_id = p.world_frame_id
+                tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = s.vel_w
+                tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = s.omega
+                self.pub_twist.publish(tw)
             self._waiting_for = (m.header.stamp.sec, m.header.stamp.nanosec)
             self._matched = False
 

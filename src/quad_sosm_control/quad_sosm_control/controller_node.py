@@ -1,8 +1,9 @@
 """ROS 2 controller node: motion capture in, body wrench out. The only file here touching rclpy.
 
 Topics (REP 103: world ENU, body FLU, SI):
-  in   /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
-  in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; unused with pose_difference)
+  in   /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, KEEP_LAST 5, frame world:
+                                                                    vrpn_mocap's SensorDataQoS)
+  in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; not subscribed with pose_difference)
   in   command_pose         geometry_msgs/PoseStamped             position setpoint (REP 147)
   in   command_trajectory   trajectory_msgs/MultiDOFJointTrajectory timed points (REP 147)
   out  command_wrench       geometry_msgs/WrenchStamped  force.z = thrust [N], torque [N·m], body FLU,
@@ -55,8 +56,11 @@ class ControllerNode(Node):
         self._window_t0 = time.monotonic()
         self._stamps: dict[float, object] = {}    # float stamp -> the exact header stamp it came from
         base = f"/vrpn_mocap/{p.rigid_body}"
+        # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
+        # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
-        if p.input.velocity_source == "twist":
+        if p.input.velocity_source in ("twist", "auto"):
             self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
         self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
@@ -86,6 +90,9 @@ class ControllerNode(Node):
     # --- helpers ----------------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _rx(self) -> float:
+        return self._now() if self._sim_time else time.monotonic_ns() * 1e-9
 
     def _remember(self, t_s: float, stamp) -> None:
         self._stamps[t_s] = stamp
@@ -169,22 +176,24 @@ class ControllerNode(Node):
         p, o = msg.pose.position, msg.pose.orientation
         pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
         self._remember(pose.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_pose(pose, self._now()), t_in)
+        self._publish(self.core.on_pose(pose, self._rx(), self._now()), t_in)
 
     def _on_twist(self, msg: TwistStamped) -> None:
         t_in = time.perf_counter()
         v, w = msg.twist.linear, msg.twist.angular
         tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
         self._remember(tw.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_twist(tw, self._now()), t_in)
+        self._publish(self.core.on_twist(tw, self._rx(), self._now()), t_in)
 
     def _on_watchdog(self) -> None:
-        self._publish(self.core.tick(self._now()))
+        self._publish(self.core.tick(self._rx(), self._now()))
 
     def _trigger(self, name, fn):
+        with_rx = name in ("arm", "takeoff")     # the requests that judge the mocap age
+
         def cb(request, response):
             now = self._now()
-            response.success, response.message = fn(now)
+            response.success, response.message = fn(now, self._rx()) if with_rx else fn(now)
             self._log_request(now, name, response.success, response.message)
             if response.success:
                 self.get_logger().info(f"{name}: accepted: {response.message}")
@@ -228,7 +237,7 @@ class ControllerNode(Node):
 
         def pct(a, q):
             return a[min(len(a) - 1, int(q * len(a)))] if a else math.nan
-        age = c.mocap_age_s(self._now())
+        age = c.mocap_age_s(self._rx())
         level = DiagnosticStatus.OK
         msg = f"{c.state.value}, failsafe {c.supervisor.failsafe.value}"
         if c.supervisor.failsafe.value != "NONE" or c.state.value == "EMERGENCY":
@@ -244,8 +253,15 @@ class ControllerNode(Node):
               "poses": str(c.input.counters.poses), "accepted": str(c.input.counters.accepted),
               "commands": str(c.commands), "saturated": str(c.saturated),
               "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs)}
-        for r, n in c.input.counters.rejected.items():
+        ic = c.input.counters
+        kv.update({"velocity_source": c.input.source, "twists": str(ic.twists), "paired_twists": str(ic.paired_twists),
+                   "waiting_poses_twists": "%d/%d" % c.input.waiting, "reanchored": str(ic.reanchored),
+                   "stamp_offset_s": f"{c.input.offset_s:.6f}",
+                   "last_stamp_minus_clock_s": "nan" if c.input.last_offset_s is None else f"{c.input.last_offset_s:.6f}"})
+        for r, n in ic.rejected.items():
             kv[f"rejected_{r}"] = str(n)
+        for r, n in ic.twist_rejected.items():
+            kv[f"twist_rejected_{r}"] = str(n)
         if c.supervisor.transitions:
             t = c.supervisor.transitions[-1]
             kv["last_transition"] = f"{t.old} -> {t.new}: {t.reason}"

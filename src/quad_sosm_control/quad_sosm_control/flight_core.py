@@ -1,10 +1,14 @@
 """Everything the controller node does, without ROS: mocap input -> supervisor -> reference ->
 SOSM (paper frames) -> limited body wrench (FLU). The node only converts messages and publishes.
 
-Time: ``now_s`` and stamps are on the node's clock (ROS time, or /clock in simulation).
-The controller computes once per accepted pose (event-driven), with the measured sample interval;
-``tick`` is the watchdog, called from a timer, which produces the failsafe commands when the
-poses stop.
+Time: ``now_s`` is the node's ROS clock (/clock in simulation): transitions, request times and
+setpoint start times are on it. ``rx_s`` is the receive clock (monotonic: the steady clock on a real
+flight, the ROS clock with use_sim_time): the mocap age, and so every failsafe stage and arming check,
+is measured on it, from the moment the last accepted sample was received, whatever its stamp says
+(mocap_input.py). References are evaluated at each sample's stamp brought onto the local clock
+(``MocapState.t_s``). The controller computes once per accepted pose (event-driven), with the
+measured sample interval; ``tick`` is the watchdog, called from a timer, which produces the failsafe
+commands when the poses stop.
 """
 from __future__ import annotations
 
@@ -94,9 +98,19 @@ class FlightCore:
     def state(self) -> FlightState:
         return self.supervisor.state
 
-    def mocap_age_s(self, now_s: float) -> float:
+    def mocap_age_s(self, rx_s: float) -> float:
+        """Receive-clock time since the last accepted sample was received."""
         last = self.input.last
-        return math.inf if last is None else max(0.0, now_s - last.stamp_s)
+        return math.inf if last is None else rx_s - last.rx_s
+
+    def _mocap_refusal(self, ok_why: tuple[bool, str], rx_s: float) -> tuple[bool, str]:
+        """A refusal for stale mocap says why the input accepts nothing, when it can tell."""
+        ok, why = ok_why
+        if not ok and self.mocap_age_s(rx_s) > self.params.supervisor.arm_mocap_max_age_s:
+            detail = self.input.explain()
+            if detail is not None:
+                return False, f"{why}: {detail}"
+        return ok, why
 
     def _last_z(self) -> float | None:
         last = self.input.last
@@ -113,19 +127,21 @@ class FlightCore:
         return self._source_name
 
     # --- requests ---------------------------------------------------------------------------
-    def arm(self, now_s: float) -> tuple[bool, str]:
-        return self.supervisor.request_arm(now_s, self.mocap_age_s(now_s), self._last_z())
+    def arm(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
+        rx = now_s if rx_s is None else rx_s
+        return self._mocap_refusal(self.supervisor.request_arm(now_s, self.mocap_age_s(rx), self._last_z()), rx)
 
-    def disarm(self, now_s: float) -> tuple[bool, str]:
+    def disarm(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
         return self.supervisor.request_disarm(now_s)
 
-    def takeoff(self, now_s: float) -> tuple[bool, str]:
-        ok, why = self.supervisor.request_takeoff(now_s, self.mocap_age_s(now_s))
+    def takeoff(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
+        rx = now_s if rx_s is None else rx_s
+        ok, why = self._mocap_refusal(self.supervisor.request_takeoff(now_s, self.mocap_age_s(rx)), rx)
         if ok:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
-            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
+            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.t_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
         return ok, why
 
@@ -135,7 +151,7 @@ class FlightCore:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m),
-                             p.landing_speed_mps), self.input.last.stamp_s)
+                             p.landing_speed_mps), self.input.last.t_s)
         return ok, why
 
     def emergency_stop(self, now_s: float) -> tuple[tuple[bool, str], Command]:
@@ -196,18 +212,23 @@ class FlightCore:
         return True, f"started {src.name}"
 
     # --- inputs -----------------------------------------------------------------------------
-    def on_pose(self, pose: PoseIn, now_s: float) -> Command | None:
-        st = self.input.on_pose(pose)
+    def on_pose(self, pose: PoseIn, rx_s: float, now_s: float) -> Command | None:
+        """A pose received at ``rx_s`` (receive clock) when the ROS clock read ``now_s``."""
+        self.input.source_latched = self.state is not FlightState.DISARMED   # auto: decided while disarmed
+        st = self.input.on_pose(pose, rx_s, now_s)
         return None if st is None else self._on_state(st, now_s)
 
-    def on_twist(self, twist: TwistIn, now_s: float) -> Command | None:
-        st = self.input.on_twist(twist)
+    def on_twist(self, twist: TwistIn, rx_s: float, now_s: float) -> Command | None:
+        self.input.source_latched = self.state is not FlightState.DISARMED
+        st = self.input.on_twist(twist, rx_s, now_s)
         return None if st is None else self._on_state(st, now_s)
 
-    def tick(self, now_s: float) -> Command | None:
-        """Watchdog: the failsafe command to publish now, or None while poses flow."""
+    def tick(self, rx_s: float, now_s: float | None = None) -> Command | None:
+        """Watchdog at receive time ``rx_s``: the failsafe command to publish now (stamped ``now_s``, the
+        ROS clock), or None while poses flow."""
+        now_s = rx_s if now_s is None else now_s
         before = self.state
-        fs = self.supervisor.watchdog(now_s, self.mocap_age_s(now_s), self._last_z())
+        fs = self.supervisor.watchdog(now_s, self.mocap_age_s(rx_s), self._last_z())
         if fs is Failsafe.LEVEL_HOLD:
             g = self.params.gains
             return self._emit(now_s, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
@@ -223,7 +244,7 @@ class FlightCore:
     def _on_state(self, st: MocapState, now_s: float) -> Command:
         sup = self.supervisor
         fs_before = sup.failsafe
-        sup.watchdog(now_s, self.mocap_age_s(now_s), st.pos_enu[2])
+        sup.watchdog(now_s, self.mocap_age_s(st.rx_s), st.pos_enu[2])
         if fs_before is not Failsafe.NONE and sup.failsafe is Failsafe.NONE and sup.state in AIRBORNE:
             # Back from a failsafe (it lasted less than motors_off_after_s): fly on toward the active
             # reference (a take-off keeps climbing to its height, a waypoint stays the target), with
@@ -237,17 +258,17 @@ class FlightCore:
         if dt > self.params.input.max_sample_gap_s:
             self._reset_law()
             dt = 0.0
-        sp = self._source.at(st.stamp_s - self._source_t0)
+        sp = self._source.at(st.t_s - self._source_t0)
         if sup.state is FlightState.TAKING_OFF and sp.done:
             tol = self.params.supervisor.takeoff_tolerance_m
             if abs(st.pos_enu[2] - sp.pos_enu[2]) < tol:
-                sup.takeoff_complete(st.stamp_s)
+                sup.takeoff_complete(now_s)
                 src = make_builtin(self.params.trajectory, st.pos_enu)
-                self._start(src if src is not None else Hold(sp.pos_enu), st.stamp_s)
+                self._start(src if src is not None else Hold(sp.pos_enu), st.t_s)
                 sp = self._source.at(0.0)
         elif sup.state is FlightState.LANDING:
             speed = math.sqrt(sum(v * v for v in st.vel_enu))
-            if sup.update_landing(st.stamp_s, st.pos_enu[2], speed, sp.done):
+            if sup.update_landing(st.t_s, st.pos_enu[2], speed, sp.done):
                 return self._zero(st.stamp_s, "off")
         self.last_setpoint = sp
 
@@ -267,7 +288,7 @@ class FlightCore:
             thrust, torque = out.thrust_n, frames.vec_flu_from_a(out.torque_a)
         if not (math.isfinite(thrust) and all(math.isfinite(v) for v in torque)):
             self.non_finite_outputs += 1
-            sup.emergency_stop(st.stamp_s, "non-finite command computed")
+            sup.emergency_stop(now_s, "non-finite command computed")
             return self._zero(st.stamp_s, "off")
         return self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
 
