@@ -203,15 +203,15 @@ class MocapInput:
         c = self.counters
         if c.poses == 0:
             return None
-        if self._source == "twist" and c.twists == 0:
-            return ("poses arrive but no twist (a server without velocities has no twist topic): "
-                    "set input.velocity_source to pose_difference or auto")
         r = self.last_reject
         if r == "stamp_offset" and self.last_offset_s is not None:
             ahead = self.last_offset_s - self.offset_s
             return (f"motion-capture stamps {abs(ahead):.2f} s {'ahead of' if ahead > 0 else 'behind'} this "
                     f"computer's clock (input.max_stamp_offset_s = {self.params.max_stamp_offset_s}): synchronise "
                     "the clocks or set input.estimate_stamp_offset")
+        if self._source == "twist" and c.twists == 0:
+            return ("poses arrive but no twist (a server without velocities has no twist topic): "
+                    "set input.velocity_source to pose_difference or auto")
         if r is not None:
             return f"motion capture rejected: {r.replace('_', ' ')}"
         return None
@@ -305,7 +305,7 @@ class MocapInput:
                 self._last_pose_stamp = pose.stamp_s
             return st
         self._last_pose_stamp = pose.stamp_s
-        best = self._nearest(pose.stamp_s, self._twists, lambda e: e[0].stamp_s)
+        best = self._nearest(pose.stamp_s, self._twists, True)
         if best is not None:
             self._poses.append((pose, rx_s, t_s))
             return self._accept(pose, t_s, self._twists[best][0], rx_s, twist_index=best,
@@ -336,7 +336,7 @@ class MocapInput:
             self._reject_twist(why)
             return None
         self._last_twist_stamp = twist.stamp_s
-        best = self._nearest(twist.stamp_s, self._poses, lambda e: e[0].stamp_s)
+        best = self._nearest(twist.stamp_s, self._poses, False)
         if best is not None:
             pose, _, t_s = self._poses[best]
             self._twists.append((twist, rx_s))
@@ -364,12 +364,18 @@ class MocapInput:
             self._reject_twist(why)
         return why is None
 
-    def _nearest(self, stamp_s: float, entries: list, key) -> int | None:
+    def _nearest(self, stamp_s: float, entries: list, probe_is_pose: bool) -> int | None:
+        """The waiting partner nearest in stamp within pair_tolerance_s. A twist stamped at or after its
+        pose is preferred: vrpn_mocap handles a report's pose before its twist, and with its clock the
+        messages of one burst are microseconds apart, so a twist is as near to the next pose as to its own."""
         tol = self.params.pair_tolerance_s
         best, best_d = None, math.inf
         for i, e in enumerate(entries):
-            d = abs(key(e) - stamp_s)
-            if d <= tol and d < best_d:
+            lag = (e[0].stamp_s - stamp_s) if probe_is_pose else (stamp_s - e[0].stamp_s)   # twist - pose
+            if abs(lag) > tol:
+                continue
+            d = lag if lag >= 0.0 else tol - lag
+            if d < best_d:
                 best, best_d = i, d
         return best
 
