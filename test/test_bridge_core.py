@@ -159,6 +159,10 @@ def test_stale_command_is_never_sent_and_disarm_sends_minimum_pulses_at_once():
     assert b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.01, now)
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.06, now)      # 60 ms old: never sent
     assert b.counters.stale_dropped == 1
+    # A stamp in the future is no fresher: before, one stamped 10 s ahead passed as fresh (age < 0).
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now + 10.0, now)
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now + 0.06, now)
+    assert b.counters.stale_dropped == 3
     rc = [m for m in p.vehicle_msgs() if m.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert len(rc) == 1 and 1100 <= rc[0].chan1_raw <= 2000
     b.on_flight_state("EMERGENCY", now)

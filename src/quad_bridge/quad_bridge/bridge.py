@@ -120,7 +120,9 @@ class Bridge:
         if not all(math.isfinite(v) for v in (thrust_n, *torque_flu, stamp_s)):
             c.non_finite += 1
             return False
-        if now_s - stamp_s > self.params.command_timeout_s:
+        # Judged both ways: a command stamped in the future is as wrong as an old one (with a one-sided
+        # rule one future stamp, e.g. from a mocap PC's clock ahead of this one, passed as fresh forever).
+        if abs(now_s - stamp_s) > self.params.command_timeout_s:
             c.stale_dropped += 1
             return False
         if self.flight_state in ("DISARMED", "EMERGENCY") or not self.armed:
