@@ -33,7 +33,7 @@ class LinkParams(Validated):
     serial_device: str = param("serial: device, e.g. /dev/ttyUSB0 (XBee) or a pty")
     baud: int = param("serial: baud rate (8N1)", "bit/s", lo=1200, hi=4000000)
     capacity_bytes_per_s: float = param("link capacity for the utilisation figure (serial: baud/10 is used "
-                                        "if larger; an XBee ZB really gives ~4400 B/s)", "B/s", lo=1.0)
+                                        "if larger; an XBee ZB really gives ~4400 B/s)", "B/s", lo=1.0, hi=1000000000.0)
     key_file: str = param("file with the 32-byte MAVLink 2 signing key (mode 600); empty: no signing")
     require_signed: bool = param("reject incoming frames that are not signed with the key")
     link_id: int = param("MAVLink 2 signing link id of this side", "", lo=0, hi=255)
@@ -56,9 +56,9 @@ class BridgeParams(Validated):
     ack_timeout_s: float = param("resend ARM/DISARM when not acknowledged within this", "s", lo=0.01, hi=5.0)
     ack_retries: int = param("how many times ARM/DISARM is sent at most", "", lo=1, hi=100)
     actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) that maps to ±1", "N·m",
-                                         lo=0.0, lo_open=True)
+                                         lo=0.0, lo_open=True, hi=100.0)
     actuator_thrust_max_n: float = param("actuator_controls: collective thrust that maps to 1", "N",
-                                         lo=0.0, lo_open=True)
+                                         lo=0.0, lo_open=True, hi=1000.0)
 
 
 @dataclass

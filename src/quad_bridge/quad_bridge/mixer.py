@@ -30,11 +30,11 @@ Vec3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class MixerParams(Validated):
     frame: str = param("'x' or 'plus' (documentation; the positions define the geometry)", choices=("x", "plus"))
-    positions_flu_m: tuple[float, ...] = param("motor positions x1, y1, ..., x4, y4 in body FLU", "m")
-    yaw_signs: tuple[float, ...] = param("per motor: +1 if its drag torque on the body is +z FLU")
-    yaw_moment_coeff_m: float = param("k_m: drag torque per unit thrust", "N·m/N", lo=0.0, lo_open=True)
-    thrust_min_n: float = param("smallest thrust a spinning motor is asked for (armed)", "N", lo=0.0)
-    thrust_max_n: float = param("largest thrust of one motor", "N", lo=0.0, lo_open=True)
+    positions_flu_m: tuple[float, ...] = param("motor positions x1, y1, ..., x4, y4 in body FLU", "m", lo=-1000.0, hi=1000.0)
+    yaw_signs: tuple[float, ...] = param("per motor: +1 if its drag torque on the body is +z FLU", lo=-1.0, hi=1.0)
+    yaw_moment_coeff_m: float = param("k_m: drag torque per unit thrust", "N·m/N", lo=0.0, lo_open=True, hi=10.0)
+    thrust_min_n: float = param("smallest thrust a spinning motor is asked for (armed)", "N", lo=0.0, hi=1000.0)
+    thrust_max_n: float = param("largest thrust of one motor", "N", lo=0.0, lo_open=True, hi=1000.0)
 
     def _validate(self) -> None:
         if len(self.yaw_signs) != 4 or any(s not in (-1.0, 1.0) for s in self.yaw_signs):

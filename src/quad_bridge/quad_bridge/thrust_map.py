@@ -26,10 +26,10 @@ class ThrustMapParams(Validated):
     pwm_min_us: float = param("pulse when disarmed: motors stopped", "µs", lo=500.0, hi=2500.0)
     pwm_idle_us: float = param("least pulse when armed (motors spin)", "µs", lo=500.0, hi=2500.0)
     pwm_max_us: float = param("largest pulse", "µs", lo=500.0, hi=2500.0)
-    deadband_us: tuple[float, ...] = param("per motor: pulse at which thrust starts (u_db)", "µs")
-    coeff_a_n: tuple[float, ...] = param("per motor: a of c + b x + a x²", "N")
-    coeff_b_n: tuple[float, ...] = param("per motor: b", "N")
-    coeff_c_n: tuple[float, ...] = param("per motor: c (thrust just above the dead band)", "N", lo=0.0)
+    deadband_us: tuple[float, ...] = param("per motor: pulse at which thrust starts (u_db)", "µs", lo=0.0, hi=3000.0)
+    coeff_a_n: tuple[float, ...] = param("per motor: a of c + b x + a x²", "N", lo=-100.0, hi=100.0)
+    coeff_b_n: tuple[float, ...] = param("per motor: b", "N", lo=-100.0, hi=100.0)
+    coeff_c_n: tuple[float, ...] = param("per motor: c (thrust just above the dead band)", "N", lo=0.0, hi=1000.0)
 
     def _validate(self) -> None:
         if not self.pwm_min_us <= self.pwm_idle_us < self.pwm_max_us:

@@ -53,21 +53,21 @@ def load_gains(path: str | Path) -> SosmGains:
 class RegulationParams(Validated):
     """Sec. III-B regulation scenario."""
 
-    target_enu_m: Vec3 = param("regulation point in world ENU (z up)", "m")
-    duration_s: float = param("simulated time", "s", lo=0.0, lo_open=True)
+    target_enu_m: Vec3 = param("regulation point in world ENU (z up)", "m", lo=-1000.0, hi=1000.0)
+    duration_s: float = param("simulated time", "s", lo=0.0, lo_open=True, hi=3600.0)
 
 
 @dataclass(frozen=True)
 class LoopScenarioParams(PaperLoopParams):
     """Sec. III-C loop scenario: the manoeuvre and how long to simulate it."""
 
-    duration_s: float = param("simulated time", "s", lo=0.0, lo_open=True)
+    duration_s: float = param("simulated time", "s", lo=0.0, lo_open=True, hi=3600.0)
 
 
 @dataclass(frozen=True)
 class PaperScenarios(Validated):
     control_rate_hz: float = param("controller rate (the plant runs at its own step)", "Hz",
-                                   lo=0.0, lo_open=True)
+                                   lo=0.0, lo_open=True, hi=10000.0)
     regulation: RegulationParams
     loop: LoopScenarioParams
 

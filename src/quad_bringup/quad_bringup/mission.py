@@ -20,20 +20,20 @@ Vec3 = tuple[float, float, float]
 @dataclass(frozen=True)
 class MissionParams(Validated):
     takeoff_height_m: float = param("height the controller takes off to (its supervisor.takeoff_height_m)", "m",
-                                    lo=0.1)
-    hover_s: float = param("hover after take-off", "s", lo=0.0)
-    waypoints_enu_m: tuple[float, ...] = param("waypoints x1, y1, z1, ... in world ENU", "m")
-    waypoint_hold_s: float = param("time at each waypoint", "s", lo=0.0, lo_open=True)
-    circle_center_enu_m: Vec3 = param("centre of the slow circle", "m")
-    circle_radius_m: float = param("radius of the slow circle", "m", lo=0.0, lo_open=True)
-    circle_period_s: float = param("period of the slow circle at full speed", "s", lo=0.0, lo_open=True)
-    circle_revolutions: float = param("revolutions of the circle", "", lo=0.0, lo_open=True)
+                                    lo=0.1, hi=1000.0)
+    hover_s: float = param("hover after take-off", "s", lo=0.0, hi=3600.0)
+    waypoints_enu_m: tuple[float, ...] = param("waypoints x1, y1, z1, ... in world ENU", "m", lo=-1000.0, hi=1000.0)
+    waypoint_hold_s: float = param("time at each waypoint", "s", lo=0.0, lo_open=True, hi=3600.0)
+    circle_center_enu_m: Vec3 = param("centre of the slow circle", "m", lo=-1000.0, hi=1000.0)
+    circle_radius_m: float = param("radius of the slow circle", "m", lo=0.0, lo_open=True, hi=1000.0)
+    circle_period_s: float = param("period of the slow circle at full speed", "s", lo=0.0, lo_open=True, hi=3600.0)
+    circle_revolutions: float = param("revolutions of the circle", "", lo=0.0, lo_open=True, hi=1000.0)
     circle_sample_hz: float = param("rate of the points of the command_trajectory sent for the circle", "Hz",
                                     lo=1.0, hi=200.0)
-    transfer_hold_s: float = param("time to fly to the circle's start point", "s", lo=0.0, lo_open=True)
-    step_timeout_s: float = param("take-off and landing must complete within this", "s", lo=0.0, lo_open=True)
+    transfer_hold_s: float = param("time to fly to the circle's start point", "s", lo=0.0, lo_open=True, hi=3600.0)
+    step_timeout_s: float = param("take-off and landing must complete within this", "s", lo=0.0, lo_open=True, hi=3600.0)
     settled_tolerance_m: float = param("a waypoint counts as reached within this at the end of its hold", "m",
-                                       lo=0.0, lo_open=True)
+                                       lo=0.0, lo_open=True, hi=1000.0)
 
     def _validate(self) -> None:
         if not self.waypoints_enu_m or len(self.waypoints_enu_m) % 3:

@@ -23,12 +23,12 @@ class PlayerParams(Validated):
 
     bag_path: str = param("the bag directory to play")
     rate: float = param("playback speed factor (2: twice as fast)", "", lo=0.0, lo_open=True, hi=1000.0)
-    start_offset_s: float = param("skip this much of the bag's beginning", "s", lo=0.0)
+    start_offset_s: float = param("skip this much of the bag's beginning", "s", lo=0.0, hi=3600.0)
     topics: str = param("topics to play, separated by spaces or commas; 'all': every topic of the bag")
     remap: str = param("renames, 'from:=to' separated by spaces ('' : none)")
     loop: bool = param("play again from the offset when the end is reached")
     publish_clock: bool = param("publish /clock (bag time) while playing")
-    clock_period_s: float = param("/clock period between messages (0: only with each message)", "s", lo=0.0)
+    clock_period_s: float = param("/clock period between messages (0: only with each message)", "s", lo=0.0, hi=3600.0)
     start_delay_s: float = param("wall time to wait before the first message (lets subscribers match)", "s",
                                  lo=0.0, hi=60.0)
     exit_at_end: bool = param("the node exits when the bag has been played (never with loop)")

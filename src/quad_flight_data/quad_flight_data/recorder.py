@@ -25,8 +25,8 @@ class RecorderParams(Validated):
     exclude_regex: str = param("topics matching this (Python re.search) are not recorded; '' : none")
     discovery_period_s: float = param("how often the graph is searched for new topics", "s", lo=0.01, hi=10.0)
     split_max_duration_s: float = param("start a new storage file after this much log time (0: never)", "s",
-                                        lo=0.0)
-    split_max_bytes: int = param("start a new storage file at this size (0: never)", "B", lo=0)
+                                        lo=0.0, hi=3600.0)
+    split_max_bytes: int = param("start a new storage file at this size (0: never)", "B", lo=0, hi=1000000000000)
     flush_period_s: float = param("MCAP: write the open chunk to disk this often; bounds what a kill -9 "
                                   "loses (sqlite3 commits every message)", "s", lo=0.0, hi=60.0)
     fsync: bool = param("fsync at every flush (MCAP) / synchronous=FULL (sqlite3): survive a power loss too")

@@ -12,11 +12,11 @@ Vec3 = tuple[float, float, float]
 class DisturbanceParams(Validated):
     """F(t) without gravity (world ENU) and d(t) (body FLU) of eqs. 1 and 3."""
 
-    force_w_n: Vec3 = param("steady external force in world ENU (wind drag)", "N")
-    torque_b_nm: Vec3 = param("steady external torque in body FLU", "N·m")
-    gust_force_w_n: Vec3 = param("additional force during the gust window, world ENU", "N")
-    gust_start_s: float = param("gust window start (simulated time)", "s", lo=0.0)
-    gust_duration_s: float = param("gust window length (0: no gust)", "s", lo=0.0)
+    force_w_n: Vec3 = param("steady external force in world ENU (wind drag)", "N", lo=-1000.0, hi=1000.0)
+    torque_b_nm: Vec3 = param("steady external torque in body FLU", "N·m", lo=-100.0, hi=100.0)
+    gust_force_w_n: Vec3 = param("additional force during the gust window, world ENU", "N", lo=-1000.0, hi=1000.0)
+    gust_start_s: float = param("gust window start (simulated time)", "s", lo=0.0, hi=3600.0)
+    gust_duration_s: float = param("gust window length (0: no gust)", "s", lo=0.0, hi=3600.0)
 
 
 class Disturbances:

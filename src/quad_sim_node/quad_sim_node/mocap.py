@@ -37,14 +37,14 @@ class MocapParams(Validated):
     latency_s: float = param("capture-to-publication delay", "s", lo=0.0, hi=1.0)
     jitter_s: float = param("standard deviation of extra latency (half-normal, capped at 3σ)", "s",
                             lo=0.0, hi=0.1)
-    position_noise_m: float = param("position noise standard deviation per axis", "m", lo=0.0)
-    attitude_noise_rad: float = param("attitude noise standard deviation per axis", "rad", lo=0.0)
-    velocity_noise_mps: float = param("velocity noise standard deviation per axis", "m/s", lo=0.0)
+    position_noise_m: float = param("position noise standard deviation per axis", "m", lo=0.0, hi=1000.0)
+    attitude_noise_rad: float = param("attitude noise standard deviation per axis", "rad", lo=0.0, hi=6.2832)
+    velocity_noise_mps: float = param("velocity noise standard deviation per axis", "m/s", lo=0.0, hi=340.0)
     angular_velocity_noise_rps: float = param("angular velocity noise standard deviation per axis",
-                                              "rad/s", lo=0.0)
+                                              "rad/s", lo=0.0, hi=1000.0)
     dropout_probability: float = param("probability that a sample is lost", "", lo=0.0, hi=1.0)
-    outage_start_s: float = param("start of a window with no samples at all (simulated time)", "s", lo=0.0)
-    outage_duration_s: float = param("length of that window (0: none)", "s", lo=0.0)
+    outage_start_s: float = param("start of a window with no samples at all (simulated time)", "s", lo=0.0, hi=3600.0)
+    outage_duration_s: float = param("length of that window (0: none)", "s", lo=0.0, hi=3600.0)
     twist_angular_frame: str = param("frame of the published angular velocity (vrpn_mocap: world)",
                                      choices=("world", "body"))
     stream_velocity: bool = param("the server streams velocities: the driver publishes a twist topic (created "

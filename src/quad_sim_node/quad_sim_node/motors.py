@@ -33,13 +33,13 @@ class MotorParams(Validated):
     model: str = param("'ideal': the plant gets the commanded wrench as is (the paper's assumption); "
                        "'motors': allocation, saturation and first-order lag per motor",
                        choices=("ideal", "motors"))
-    positions_flu_m: tuple[float, ...] = param("motor positions (x1, y1, x2, y2, ...) in body FLU", "m")
+    positions_flu_m: tuple[float, ...] = param("motor positions (x1, y1, x2, y2, ...) in body FLU", "m", lo=-1000.0, hi=1000.0)
     yaw_signs: tuple[float, ...] = param("per motor: +1 if its drag torque on the body is +z (rotor "
-                                         "clockwise seen from above), -1 otherwise")
-    yaw_moment_coeff_m: float = param("k_m: drag torque per unit thrust", "N·m/N", lo=0.0, lo_open=True)
-    thrust_max_n: float = param("largest thrust of one motor", "N", lo=0.0, lo_open=True)
-    thrust_min_n: float = param("smallest thrust of one motor while spinning", "N", lo=0.0)
-    time_constant_s: float = param("first-order lag of a motor's thrust", "s", lo=0.0)
+                                         "clockwise seen from above), -1 otherwise", lo=-1.0, hi=1.0)
+    yaw_moment_coeff_m: float = param("k_m: drag torque per unit thrust", "N·m/N", lo=0.0, lo_open=True, hi=10.0)
+    thrust_max_n: float = param("largest thrust of one motor", "N", lo=0.0, lo_open=True, hi=1000.0)
+    thrust_min_n: float = param("smallest thrust of one motor while spinning", "N", lo=0.0, hi=1000.0)
+    time_constant_s: float = param("first-order lag of a motor's thrust", "s", lo=0.0, hi=3600.0)
 
     def _validate(self) -> None:
         n = len(self.yaw_signs)

@@ -32,10 +32,10 @@ class EscCurveParams(Validated):
 
     pwm_min_us: float = param("pulse at or below which the motors stop", "µs", lo=500.0, hi=2500.0)
     pwm_max_us: float = param("pulse of full thrust", "µs", lo=500.0, hi=2500.0)
-    deadband_us: tuple[float, ...] = param("per motor: pulse at which thrust starts", "µs")
-    coeff_a_n: tuple[float, ...] = param("per motor: a", "N")
-    coeff_b_n: tuple[float, ...] = param("per motor: b", "N")
-    coeff_c_n: tuple[float, ...] = param("per motor: c", "N", lo=0.0)
+    deadband_us: tuple[float, ...] = param("per motor: pulse at which thrust starts", "µs", lo=0.0, hi=3000.0)
+    coeff_a_n: tuple[float, ...] = param("per motor: a", "N", lo=-100.0, hi=100.0)
+    coeff_b_n: tuple[float, ...] = param("per motor: b", "N", lo=-100.0, hi=100.0)
+    coeff_c_n: tuple[float, ...] = param("per motor: c", "N", lo=0.0, hi=1000.0)
 
     def _validate(self) -> None:
         if self.pwm_min_us >= self.pwm_max_us:
@@ -60,8 +60,8 @@ class StageParams(Validated):
                               lo=0.0, lo_open=True, hi=10.0)
     heartbeat_period_s: float = param("HEARTBEAT period", "s", lo=0.1, hi=10.0)
     telemetry_period_s: float = param("SERVO_OUTPUT_RAW period", "s", lo=0.01, hi=10.0)
-    actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) of ±1", "N·m", lo=0.0, lo_open=True)
-    actuator_thrust_max_n: float = param("actuator_controls: collective thrust of 1", "N", lo=0.0, lo_open=True)
+    actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) of ±1", "N·m", lo=0.0, lo_open=True, hi=100.0)
+    actuator_thrust_max_n: float = param("actuator_controls: collective thrust of 1", "N", lo=0.0, lo_open=True, hi=1000.0)
 
     def _validate(self) -> None:
         if self.ramp_end_s <= self.hold_s:

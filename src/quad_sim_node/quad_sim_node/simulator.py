@@ -34,9 +34,9 @@ class SimParams(PlantParams):
     motors: MotorParams
     mocap: MocapParams
     disturbances: DisturbanceParams
-    command_timeout_s: float = param("a command older than this stops the motors", "s", lo=0.0, lo_open=True)
-    start_pos_enu_m: Vec3 = param("initial position, on the ground (z = 0)", "m")
-    start_yaw_rad: float = param("initial yaw (ENU, about z up)", "rad")
+    command_timeout_s: float = param("a command older than this stops the motors", "s", lo=0.0, lo_open=True, hi=3600.0)
+    start_pos_enu_m: Vec3 = param("initial position, on the ground (z = 0)", "m", lo=-1000.0, hi=1000.0)
+    start_yaw_rad: float = param("initial yaw (ENU, about z up)", "rad", lo=-6.2832, hi=6.2832)
 
     def _validate(self) -> None:
         if self.start_pos_enu_m[2] != 0.0:

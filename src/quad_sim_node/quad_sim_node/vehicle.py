@@ -13,11 +13,11 @@ from quad_common.config import Validated, param
 class VehicleParams(Validated):
     """Rigid-body parameters. The inertia is about the centre of mass, expressed in body FLU."""
 
-    mass_kg: float = param("vehicle mass", "kg", lo=0.0, lo_open=True)
+    mass_kg: float = param("vehicle mass", "kg", lo=0.0, lo_open=True, hi=100.0)
     inertia_flu_kgm2: tuple[float, ...] = param(
         "inertia tensor about the centre of mass in body FLU, 9 values row-major "
-        "(products of inertia included)", "kg·m²")
-    gravity_mps2: float = param("gravitational acceleration", "m/s²", lo=0.0)
+        "(products of inertia included)", "kg·m²", lo=-100.0, hi=100.0)
+    gravity_mps2: float = param("gravitational acceleration", "m/s²", lo=0.0, hi=1000.0)
 
     def _validate(self) -> None:
         j = self.inertia_flu_kgm2

@@ -43,15 +43,15 @@ def _cross(a: Vec3, b: Vec3) -> Vec3:
 
 @dataclass(frozen=True)
 class LeeParams(Validated):
-    mass_kg: float = param("vehicle mass the controller is given", "kg", lo=0.0, lo_open=True)
-    gravity_mps2: float = param("g", "m/s²", lo=0.0, lo_open=True)
-    inertia_flu_kgm2: tuple[float, ...] = param("full inertia tensor (row major) the controller is given", "kg·m²")
-    kx: Vec3 = param("k_x: acceleration per position error", "1/s²", lo=0.0, lo_open=True)
-    kv: Vec3 = param("k_v: acceleration per velocity error", "1/s", lo=0.0, lo_open=True)
-    kr_rad_s2: Vec3 = param("k_R / J: angular acceleration per attitude error", "1/s²", lo=0.0, lo_open=True)
-    kw_rad_s: Vec3 = param("k_Ω / J: angular acceleration per rate error", "1/s", lo=0.0, lo_open=True)
+    mass_kg: float = param("vehicle mass the controller is given", "kg", lo=0.0, lo_open=True, hi=100.0)
+    gravity_mps2: float = param("g", "m/s²", lo=0.0, lo_open=True, hi=1000.0)
+    inertia_flu_kgm2: tuple[float, ...] = param("full inertia tensor (row major) the controller is given", "kg·m²", lo=-100.0, hi=100.0)
+    kx: Vec3 = param("k_x: acceleration per position error", "1/s²", lo=0.0, lo_open=True, hi=1000000.0)
+    kv: Vec3 = param("k_v: acceleration per velocity error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
+    kr_rad_s2: Vec3 = param("k_R / J: angular acceleration per attitude error", "1/s²", lo=0.0, lo_open=True, hi=1000000.0)
+    kw_rad_s: Vec3 = param("k_Ω / J: angular acceleration per rate error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
     tilt_max_rad: float = param("largest commanded tilt", "rad", lo=0.05, hi=1.4)
-    thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True)
+    thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True, hi=1000.0)
 
     def _validate(self) -> None:
         if len(self.inertia_flu_kgm2) != 9:
@@ -102,21 +102,21 @@ class LeeSe3:
 
 @dataclass(frozen=True)
 class PidParams(Validated):
-    mass_kg: float = param("vehicle mass (hover thrust)", "kg", lo=0.0, lo_open=True)
-    gravity_mps2: float = param("g", "m/s²", lo=0.0, lo_open=True)
-    pos_p: Vec3 = param("position P: velocity setpoint per position error", "1/s", lo=0.0, lo_open=True)
-    vel_p: Vec3 = param("velocity P: acceleration per velocity error", "1/s", lo=0.0, lo_open=True)
-    vel_i: Vec3 = param("velocity I", "1/s²", lo=0.0)
-    vel_d: Vec3 = param("velocity D (on the measured velocity)", "", lo=0.0)
-    vel_i_max_mps2: float = param("bound of the velocity integral", "m/s²", lo=0.0)
-    att_p: Vec3 = param("attitude P: rate setpoint per attitude error", "1/s", lo=0.0, lo_open=True)
-    rate_p: Vec3 = param("rate P: torque per rate error", "N·m·s/rad", lo=0.0, lo_open=True)
-    rate_i: Vec3 = param("rate I", "N·m/rad", lo=0.0)
-    rate_d: Vec3 = param("rate D (on the measured rate)", "N·m·s²/rad", lo=0.0)
-    rate_i_max_nm: float = param("bound of the rate integral", "N·m", lo=0.0)
-    rate_max_rps: Vec3 = param("rate setpoint limit", "rad/s", lo=0.0, lo_open=True)
+    mass_kg: float = param("vehicle mass (hover thrust)", "kg", lo=0.0, lo_open=True, hi=100.0)
+    gravity_mps2: float = param("g", "m/s²", lo=0.0, lo_open=True, hi=1000.0)
+    pos_p: Vec3 = param("position P: velocity setpoint per position error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
+    vel_p: Vec3 = param("velocity P: acceleration per velocity error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
+    vel_i: Vec3 = param("velocity I", "1/s²", lo=0.0, hi=1000000.0)
+    vel_d: Vec3 = param("velocity D (on the measured velocity)", "", lo=0.0, hi=1000.0)
+    vel_i_max_mps2: float = param("bound of the velocity integral", "m/s²", lo=0.0, hi=1000.0)
+    att_p: Vec3 = param("attitude P: rate setpoint per attitude error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
+    rate_p: Vec3 = param("rate P: torque per rate error", "N·m·s/rad", lo=0.0, lo_open=True, hi=1000.0)
+    rate_i: Vec3 = param("rate I", "N·m/rad", lo=0.0, hi=1000.0)
+    rate_d: Vec3 = param("rate D (on the measured rate)", "N·m·s²/rad", lo=0.0, hi=1000.0)
+    rate_i_max_nm: float = param("bound of the rate integral", "N·m", lo=0.0, hi=100.0)
+    rate_max_rps: Vec3 = param("rate setpoint limit", "rad/s", lo=0.0, lo_open=True, hi=1000.0)
     tilt_max_rad: float = param("largest commanded tilt", "rad", lo=0.05, hi=1.4)
-    thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True)
+    thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True, hi=1000.0)
 
 
 class CascadedPid:

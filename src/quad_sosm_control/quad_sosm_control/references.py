@@ -31,13 +31,13 @@ class HoldReference:
 class PaperLoopParams(Validated):
     """The loop manoeuvre of Sec. III-C."""
 
-    rise_height_m: float = param("height to rise to first", "m", lo=0.0, lo_open=True)
+    rise_height_m: float = param("height to rise to first", "m", lo=0.0, lo_open=True, hi=1000.0)
     loop_start_s: float = param("time at which the loops start (the rise lasts this long)", "s",
-                                lo=0.0, lo_open=True)
-    loop_rate_hz: float = param("loops per second", "Hz", lo=0.0, lo_open=True)
-    loop_count: int = param("number of full loops", "", lo=1)
+                                lo=0.0, lo_open=True, hi=3600.0)
+    loop_rate_hz: float = param("loops per second", "Hz", lo=0.0, lo_open=True, hi=10000.0)
+    loop_count: int = param("number of full loops", "", lo=1, hi=1000)
     loop_axis: str = param("body axis of the loops", choices=("x", "y"))
-    recover_height_m: float = param("height regulated after the loops", "m", lo=0.0, lo_open=True)
+    recover_height_m: float = param("height regulated after the loops", "m", lo=0.0, lo_open=True, hi=1000.0)
 
 
 SEGMENT_RISE, SEGMENT_LOOP, SEGMENT_RECOVER = 0, 1, 2

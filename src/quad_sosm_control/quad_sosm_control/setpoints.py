@@ -171,14 +171,14 @@ class TrajectoryParams(Validated):
     """The built-in trajectory flown once take-off completes ('none': hold the take-off point)."""
 
     type: str = param("built-in trajectory started on reaching the take-off height", choices=BUILTIN)
-    hover_enu_m: Vec3 = param("hover point", "m")
-    waypoints_enu_m: tuple[float, ...] = param("waypoints x1, y1, z1, x2, ... in world ENU", "m")
-    waypoint_hold_s: float = param("time at each waypoint", "s", lo=0.0, lo_open=True)
-    circle_center_enu_m: Vec3 = param("circle/helix centre (z: height at the start)", "m")
-    circle_radius_m: float = param("circle/helix radius", "m", lo=0.0, lo_open=True)
-    circle_period_s: float = param("time of one revolution at full speed", "s", lo=0.0, lo_open=True)
-    circle_revolutions: float = param("revolutions (0: forever)", "", lo=0.0)
-    helix_climb_mps: float = param("climb rate of the helix", "m/s")
+    hover_enu_m: Vec3 = param("hover point", "m", lo=-1000.0, hi=1000.0)
+    waypoints_enu_m: tuple[float, ...] = param("waypoints x1, y1, z1, x2, ... in world ENU", "m", lo=-1000.0, hi=1000.0)
+    waypoint_hold_s: float = param("time at each waypoint", "s", lo=0.0, lo_open=True, hi=3600.0)
+    circle_center_enu_m: Vec3 = param("circle/helix centre (z: height at the start)", "m", lo=-1000.0, hi=1000.0)
+    circle_radius_m: float = param("circle/helix radius", "m", lo=0.0, lo_open=True, hi=1000.0)
+    circle_period_s: float = param("time of one revolution at full speed", "s", lo=0.0, lo_open=True, hi=3600.0)
+    circle_revolutions: float = param("revolutions (0: forever)", "", lo=0.0, hi=1000.0)
+    helix_climb_mps: float = param("climb rate of the helix", "m/s", lo=-340.0, hi=340.0)
     paper_loop: PaperLoopParams
 
     def _validate(self) -> None:

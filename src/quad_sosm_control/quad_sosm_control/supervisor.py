@@ -51,27 +51,27 @@ class Failsafe(enum.Enum):
 @dataclass(frozen=True)
 class SupervisorParams(Validated):
     arm_mocap_max_age_s: float = param("arming and take-off need a motion-capture sample this fresh", "s",
-                                       lo=0.0, lo_open=True)
-    ground_height_m: float = param("height of the ground in world ENU", "m")
-    takeoff_height_m: float = param("take-off height above the ground", "m", lo=0.1)
-    takeoff_speed_mps: float = param("climb rate of the take-off reference", "m/s", lo=0.0, lo_open=True)
+                                       lo=0.0, lo_open=True, hi=3600.0)
+    ground_height_m: float = param("height of the ground in world ENU", "m", lo=-1000.0, hi=1000.0)
+    takeoff_height_m: float = param("take-off height above the ground", "m", lo=0.1, hi=1000.0)
+    takeoff_speed_mps: float = param("climb rate of the take-off reference", "m/s", lo=0.0, lo_open=True, hi=340.0)
     takeoff_tolerance_m: float = param("take-off is complete within this distance of the target", "m",
-                                       lo=0.0, lo_open=True)
-    landing_speed_mps: float = param("sink rate of the landing reference", "m/s", lo=0.0, lo_open=True)
+                                       lo=0.0, lo_open=True, hi=1000.0)
+    landing_speed_mps: float = param("sink rate of the landing reference", "m/s", lo=0.0, lo_open=True, hi=340.0)
     landing_target_below_m: float = param("the landing reference ends this far below the ground, so "
-                                          "that the thrust settles below the weight", "m", lo=0.0)
-    landed_height_m: float = param("landed: height above the ground below this...", "m", lo=0.0, lo_open=True)
-    landed_speed_mps: float = param("...and speed below this...", "m/s", lo=0.0, lo_open=True)
-    landed_hold_s: float = param("...for this long", "s", lo=0.0)
-    level_after_s: float = param("mocap older than this: LEVEL_HOLD", "s", lo=0.0, lo_open=True)
-    descend_after_s: float = param("mocap older than this: DESCEND", "s", lo=0.0, lo_open=True)
-    motors_off_after_s: float = param("mocap older than this: motors off", "s", lo=0.0, lo_open=True)
-    descent_accel_mps2: float = param("DESCEND thrust is m (g - this)", "m/s²", lo=0.0)
+                                          "that the thrust settles below the weight", "m", lo=0.0, hi=1000.0)
+    landed_height_m: float = param("landed: height above the ground below this...", "m", lo=0.0, lo_open=True, hi=1000.0)
+    landed_speed_mps: float = param("...and speed below this...", "m/s", lo=0.0, lo_open=True, hi=340.0)
+    landed_hold_s: float = param("...for this long", "s", lo=0.0, hi=3600.0)
+    level_after_s: float = param("mocap older than this: LEVEL_HOLD", "s", lo=0.0, lo_open=True, hi=3600.0)
+    descend_after_s: float = param("mocap older than this: DESCEND", "s", lo=0.0, lo_open=True, hi=3600.0)
+    motors_off_after_s: float = param("mocap older than this: motors off", "s", lo=0.0, lo_open=True, hi=3600.0)
+    descent_accel_mps2: float = param("DESCEND thrust is m (g - this)", "m/s²", lo=0.0, hi=1000.0)
     thrust_min_n: float = param("published thrust is clipped to [thrust_min_n, thrust_max_n] in flight", "N",
-                                lo=0.0)
-    thrust_max_n: float = param("upper clip of the published thrust", "N", lo=0.0, lo_open=True)
+                                lo=0.0, hi=1000.0)
+    thrust_max_n: float = param("upper clip of the published thrust", "N", lo=0.0, lo_open=True, hi=1000.0)
     torque_max_nm: tuple[float, float, float] = param("published torque is clipped per axis (FLU) to ±this",
-                                                      "N·m", lo=0.0, lo_open=True)
+                                                      "N·m", lo=0.0, lo_open=True, hi=100.0)
 
     def _validate(self) -> None:
         if not self.level_after_s < self.descend_after_s < self.motors_off_after_s:

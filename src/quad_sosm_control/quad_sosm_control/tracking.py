@@ -36,16 +36,16 @@ from .sosm import Measurement, Reference, SosmController
 class TrackingParams(Validated):
     """The tracking mode's position loop (the attitude loop keeps the SOSM gains)."""
 
-    kp_diag: Vec3 = param("K_p: commanded acceleration per position error (x, y, z)", "1/s²", lo=0.0, lo_open=True)
-    kv_diag: Vec3 = param("K_v: commanded acceleration per velocity error", "1/s", lo=0.0, lo_open=True)
-    ki_diag: Vec3 = param("K_i: commanded acceleration per integrated position error (0: none)", "1/s³", lo=0.0)
-    integral_max_mps2: float = param("bound on each axis of K_i ∫e_p (anti-windup)", "m/s²", lo=0.0)
+    kp_diag: Vec3 = param("K_p: commanded acceleration per position error (x, y, z)", "1/s²", lo=0.0, lo_open=True, hi=1000000.0)
+    kv_diag: Vec3 = param("K_v: commanded acceleration per velocity error", "1/s", lo=0.0, lo_open=True, hi=1000000.0)
+    ki_diag: Vec3 = param("K_i: commanded acceleration per integrated position error (0: none)", "1/s³", lo=0.0, hi=1000000.0)
+    integral_max_mps2: float = param("bound on each axis of K_i ∫e_p (anti-windup)", "m/s²", lo=0.0, hi=1000.0)
     integral_zone_m: Vec3 = param("∫e_p integrates only while |e_p| of that axis is below this (a step or a "
-                                  "transient does not wind it up)", "m", lo=0.0, lo_open=True)
+                                  "transient does not wind it up)", "m", lo=0.0, lo_open=True, hi=1000.0)
     tilt_max_rad: float = param("largest tilt of the commanded thrust direction", "rad", lo=0.05, hi=1.4)
-    thrust_min_n: float = param("collective thrust floor while tracking", "N", lo=0.0)
+    thrust_min_n: float = param("collective thrust floor while tracking", "N", lo=0.0, hi=1000.0)
     thrust_max_n: float = param("collective thrust the position loop may ask for; below the motors' sum, so "
-                                "that attitude keeps torque headroom", "N", lo=0.0, lo_open=True)
+                                "that attitude keeps torque headroom", "N", lo=0.0, lo_open=True, hi=1000.0)
     short_way_hysteresis: float = param("h: the short-way sign flips when q0e crosses -h", "", lo=0.0, hi=0.5)
 
     def _validate(self) -> None:
