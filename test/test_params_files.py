@@ -24,8 +24,8 @@ def test_paper_files_build_the_cores(config_dir):
 
 def test_wildcard_section_is_overlaid_by_the_node_section(tmp_path):
     f = tmp_path / "p.yaml"
-    f.write_text("/**:\n  ros__parameters:\n    a: 1\n    b: 2\n/ns/node:\n  ros__parameters:\n    b: 3\n    c: {d: 1e-3}\n")
-    assert node_params(f, "node") == {"a": 1, "b": 3, "c.d": 0.001}
+    f.write_text("/**:\n  ros__parameters:\n    a: 1\n    b: 2\n/ns/quad_sim:\n  ros__parameters:\n    b: 3\n    c: {d: 1e-3}\n")
+    assert node_params(f, "quad_sim") == {"a": 1, "b": 3, "c.d": 0.001}
 
 
 def test_unknown_key_in_a_section_is_an_error(tmp_path, config_dir):
@@ -36,8 +36,16 @@ def test_unknown_key_in_a_section_is_an_error(tmp_path, config_dir):
 
 
 @pytest.mark.parametrize("text,words", [
-    ("node: [1, 2]\n", "no 'ros__parameters'"),
-    ("node:\n  ros__parameters: {}\n  extra: 1\n", "unknown key"),
+    ("quad_sim: [1, 2]\n", "no 'ros__parameters'"),
+    ("quad_sim:\n  ros__parameters: {a: 1}\n  extra: 1\n", "unknown key"),
+    ("quad_simm:\n  ros__parameters: {a: 1}\n", "addressed to no node"),
+    ("quad_sim:\n  ros__parameters: 42\n", "must be a mapping"),
+    ("quad_sim:\n  ros__parameters:\n    a: 1\n    a: 2\n", "given twice"),
+    ("quad_sim:\n  ros__parameters:\n    a: [1, 2.0]\n", "mixes float, int"),
+    ("quad_sim:\n  ros__parameters:\n    a: [[1.0], [2.0]]\n", "nested lists"),
+    ("quad_sim:\n  ros__parameters:\n    a: []\n", "empty list"),
+    ("quad_sim:\n  ros__parameters:\n    a:\n", "no value"),
+    ("42\n", "mapping of node names"),
     ("- a\n", "mapping of node names"),
     ("a: [\n", "not valid YAML"),
 ])

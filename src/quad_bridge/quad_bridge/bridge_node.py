@@ -106,7 +106,7 @@ def _leave_minimum_pulses(node: BridgeNode) -> None:
 
 def main(args=None) -> int:
     return run_node(BridgeNode, "quad_bridge", args, on_exit=_leave_minimum_pulses,
-                    config_errors=(ConfigError, KeyFileError, OSError))
+                    config_errors=(ConfigError, KeyFileError, OSError), params_cls=BridgeParams)
 
 
 if __name__ == "__main__":

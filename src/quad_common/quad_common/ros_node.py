@@ -1,7 +1,9 @@
 """ROS 2 glue the suite's nodes share: the one module of quad_common that imports rclpy.
 
-* ``run_node(factory, name)``: the Jazzy node skeleton (init, spin, clean shutdown on Ctrl-C/SIGTERM,
-  a bad configuration reported as one line with exit code 2);
+* ``run_node(factory, name, params_cls=...)``: the Jazzy node skeleton (init, spin, clean shutdown on
+  Ctrl-C/SIGTERM, a bad configuration reported as one line with exit code 2, never a traceback); before
+  ``rclpy.init`` it reads the ``--params-file`` files and ``-p`` values with the offline tools' reader
+  (``check_args``: one path, one verdict), and ``--help``/``-h`` prints the parameters;
 * ``diagnostics(...)``: one DiagnosticArray from a dict of values;
 * ``NodeParams(node, cls)`` declares one ROS parameter per field of ``cls`` (nested sets as dotted
 names), each with a descriptor (type, description with unit, range, read-only where asked), reads
@@ -29,6 +31,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, from_params, param_specs
+from .params_file import node_params, parse_value
 from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the nodes)
 
 T = TypeVar("T")
@@ -101,6 +104,7 @@ class NodeParams(Generic[T]):
         self.names = [n for n, _, _ in self.specs]
         ro = set(read_only)
         overrides = node._parameter_overrides   # what --params-file and -p gave this node
+        _ints_as_floats(overrides, self.specs)
         unknown = sorted(set(overrides) - set(self.names) - ROS_OWN)
         if unknown:
             raise ConfigError(f"{node.get_name()}: unknown parameter(s) in the params file or -p: "
@@ -150,6 +154,74 @@ class NodeParams(Generic[T]):
                 self._on_change(self.value)
 
 
+def _ints_as_floats(overrides: dict, specs) -> None:
+    """``1`` for a float parameter, as the offline reader takes it (rclpy would refuse the INTEGER)."""
+    for name, hint, _ in specs:
+        o = overrides.get(name)
+        if o is None:
+            continue
+        if hint is float and o.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(o.value))
+        elif typing.get_origin(hint) is tuple and o.type_ == Parameter.Type.INTEGER_ARRAY:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [float(x) for x in o.value])
+
+
+def ros_args(argv: list[str]) -> tuple[list[str], dict[str, Any]]:
+    """The ``--params-file`` files and ``-p name:=value`` overrides among the ``--ros-args`` of argv."""
+    files: list[str] = []
+    over: dict[str, Any] = {}
+    in_ros, i = False, 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and a in ("--params-file", "-p", "--param"):
+            if i + 1 >= len(argv):
+                raise ConfigError(f"{a} needs a value")
+            v = argv[i + 1]
+            if a == "--params-file":
+                files.append(v)
+            else:
+                name, sep, text = v.partition(":=")
+                if not sep or not name:
+                    raise ConfigError(f"-p {v}: expected name:=value")
+                over[name] = parse_value(f"-p {name}", text)
+            i += 1
+        i += 1
+    return files, over
+
+
+def check_args(cls: type[T], name: str, argv: list[str]) -> T:
+    """The parameter set ``argv`` gives node ``name``, by the reader the offline tools use; ConfigError
+    (one line, naming the file) when ROS would refuse it or when it is not a valid ``cls``."""
+    files, over = ros_args(argv)
+    flat = node_params(files, name) if files else {}
+    flat.update(over)
+    flat = {k: v for k, v in flat.items() if k not in ROS_OWN}
+    return from_params(cls, flat, source=f"{name} [{', '.join(files) or 'no params file'}]")
+
+
+def help_text(cls: type, name: str) -> str:
+    """Every parameter of ``cls``: name, type, unit, range, description."""
+    lines = [f"usage: {name} --ros-args --params-file FILE [--params-file FILE ...] [-p name:=value ...]",
+             "", f"parameters of {name} (all required; every number lives in a params file, see config/):", ""]
+    for pname, hint, meta in param_specs(cls):
+        t = {bool: "bool", int: "int", float: "float", str: "string"}.get(hint) or \
+            f"float[{len(typing.get_args(hint))}]"
+        lo, hi = meta.get("lo"), meta.get("hi")
+        rng = ""
+        if lo is not None or hi is not None:
+            rng = f"{'(' if meta.get('lo_open') else '['}{lo}, {hi}{')' if meta.get('hi_open') else ']'}"
+        if meta.get("choices"):
+            rng = "one of " + ", ".join(meta["choices"])
+        unit = f" [{meta['unit']}]" if meta.get("unit") else ""
+        lines.append(f"  {pname}  ({t}{unit}{', ' + rng if rng else ''})")
+        lines.append(f"      {meta.get('doc', '')}")
+    return "\n".join(lines) + "\n"
+
+
 def diagnostics(name: str, hardware_id: str, level: int, message: str, values: dict[str, str], stamp) -> DiagnosticArray:
     st = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level, message=message,
                           values=[KeyValue(key=k, value=v) for k, v in values.items()])
@@ -159,10 +231,26 @@ def diagnostics(name: str, hardware_id: str, level: int, message: str, values: d
 
 
 def run_node(factory, name: str, args=None, spin=None, on_exit=None,
-             config_errors: tuple[type[BaseException], ...] = (ConfigError,)) -> int:
+             config_errors: tuple[type[BaseException], ...] = (ConfigError,), params_cls: type | None = None) -> int:
     """``factory()`` builds the node; ``spin(node)`` runs it (default ``rclpy.spin``); ``on_exit(node)``
-    runs before it is destroyed. Returns the process exit code."""
-    rclpy.init(args=args)
+    runs before it is destroyed. ``params_cls``: the node's parameter set, checked from the command line
+    before anything starts, and printed by ``--help``. Returns the process exit code."""
+    argv = list(sys.argv if args is None else args)
+    if params_cls is not None:
+        ros_part = argv[argv.index("--ros-args"):] if "--ros-args" in argv else []
+        if any(a in ("-h", "--help") for a in argv if a not in ros_part):
+            sys.stdout.write(help_text(params_cls, name))
+            return 0
+        try:
+            check_args(params_cls, name, argv)
+        except ConfigError as e:
+            print(f"{name}: {e}", file=sys.stderr)
+            return 2
+    try:
+        rclpy.init(args=args)
+    except Exception as e:          # rcl's own argument/params parser: one line, not a traceback
+        print(f"{name}: {' '.join(str(e).split())[:500]}", file=sys.stderr)
+        return 2
     node = None
     # The clock starts when the stop does: at Ctrl-C/SIGTERM (rclpy's C signal handler shuts the
     # context down, without Python's on_shutdown callbacks: a watcher thread sees it) or when the

@@ -187,11 +187,12 @@ def _spin_player(node: PlayerNode) -> None:
 
 def recorder_main(args=None) -> int:
     return run_node(RecorderNode, "quad_recorder", args, on_exit=lambda n: n.close(),
-                    config_errors=(ConfigError, BagError))
+                    config_errors=(ConfigError, BagError), params_cls=RecorderParams)
 
 
 def player_main(args=None) -> int:
-    return run_node(PlayerNode, "quad_player", args, spin=_spin_player, config_errors=(ConfigError, BagError))
+    return run_node(PlayerNode, "quad_player", args, spin=_spin_player, config_errors=(ConfigError, BagError),
+                    params_cls=PlayerParams)
 
 
 if __name__ == "__main__":

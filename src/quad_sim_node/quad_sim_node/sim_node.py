@@ -242,7 +242,7 @@ def _spin(node: SimNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node(SimNode, "quad_sim", args, spin=_spin)
+    return run_node(SimNode, "quad_sim", args, spin=_spin, params_cls=SimNodeParams)
 
 
 if __name__ == "__main__":

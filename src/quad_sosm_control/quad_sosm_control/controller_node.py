@@ -270,7 +270,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(ControllerNode, "sosm_controller", args)
+    return run_node(ControllerNode, "sosm_controller", args, params_cls=ControllerParams)
 
 
 if __name__ == "__main__":
