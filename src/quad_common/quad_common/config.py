@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import typing
 from collections.abc import Mapping
 from typing import Any, TypeVar
@@ -144,7 +145,14 @@ def from_params(cls: type[T], params: Mapping[str, Any], prefix: str = "", *,
         parts = ([f"unknown parameter(s): {', '.join(unknown)}"] if unknown else []) + \
                 ([f"missing parameter(s): {', '.join(missing)}"] if missing else [])
         raise ConfigError(f"{source}: {'; '.join(parts)}")
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        msg = str(e)
+        if msg.startswith(source):
+            raise
+        m = re.match(r"^\w+\.(\w+) = ", msg)       # "Class.field = value: why" -> name the parameter
+        raise ConfigError(f"{source}: {prefix}{m.group(1) + ': ' if m else ''}{msg}") from None
 
 
 def param_names(cls: type, prefix: str = "") -> list[str]:
