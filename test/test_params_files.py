@@ -55,3 +55,31 @@ def test_malformed_params_files_name_the_file(tmp_path, text, words):
     with pytest.raises(ConfigError) as e:
         read_params_file(f)
     assert str(f) in str(e.value) and words in str(e.value)
+
+
+def test_every_numeric_parameter_of_every_parameter_set_has_a_physical_range():
+    """A 1e308 kg mass used to start the node: every number gets a lower and an upper bound."""
+    import dataclasses
+    import importlib
+    import inspect
+    import pkgutil
+    import typing
+
+    from quad_common.config import Validated
+    missing, n = [], 0
+    for pkg in ("quad_common", "quad_sosm_control", "quad_sim_node", "quad_bridge", "quad_bringup", "quad_flight_data"):
+        for info in pkgutil.iter_modules(importlib.import_module(pkg).__path__):
+            if info.name.endswith("_node") or info.name in ("ros_node", "setup"):
+                continue
+            mod = importlib.import_module(f"{pkg}.{info.name}")
+            for cls in vars(mod).values():
+                if not (inspect.isclass(cls) and issubclass(cls, Validated) and dataclasses.is_dataclass(cls)):
+                    continue
+                hints = typing.get_type_hints(cls)
+                for f in dataclasses.fields(cls):
+                    h = hints[f.name]
+                    if h in (int, float) or typing.get_origin(h) is tuple:
+                        n += 1
+                        if f.metadata.get("lo") is None or f.metadata.get("hi") is None:
+                            missing.append(f"{cls.__name__}.{f.name}")
+    assert n > 150 and not missing, missing
