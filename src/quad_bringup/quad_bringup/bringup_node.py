@@ -131,6 +131,7 @@ class MissionNode(Node):
         self.state = "UNKNOWN"
         self.truth = None
         self.last_mocap_t = -math.inf       # stamp of the newest pose seen on the mocap topic
+        self.last_mocap_rx = -math.inf      # and when it arrived here (its stamp may be on the mocap PC's clock)
         self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
@@ -167,6 +168,7 @@ class MissionNode(Node):
 
     def _on_mocap(self, m: PoseStamped) -> None:
         self.last_mocap_t = stamp_to_s(m.header.stamp)
+        self.last_mocap_rx = self.now_s()
 
     def _on_cmd(self, m: WrenchStamped) -> None:
         w = m.wrench
@@ -251,7 +253,8 @@ class MissionNode(Node):
             next_t = now + step_s
             # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
             # here is not enough: its own subscription may not be matched yet).
-            mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
+            # Stamps compared with stamps, arrival with the clock: the stamps may be the mocap PC's.
+            mocap_ok = self.last_mocap_t - self.last_command_t < 0.1 and now - self.last_mocap_rx < 0.1
             for a in self.mission.step(now, self.state, self.truth, mocap_ok):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
