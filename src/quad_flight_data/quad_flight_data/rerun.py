@@ -8,7 +8,7 @@ messages it refers to, and the watchdog's own commands (a ``command_wrench`` who
 motion-capture stamp: the controller's clock at a failsafe tick).
 
 Order: motion-capture messages by header stamp (pose before twist, as published), each handled at
-``now`` = its stamp; each request right after the sample it names as ``after``; watchdog ticks at
+``now`` = receive time = its stamp (the bag has no receive times: derived, see docs/design.md); each request right after the sample it names as ``after``; watchdog ticks at
 their stamps, between the samples. ``now`` is the one input the bag cannot give exactly: the
 controller's clock when the sample arrived. It only enters through the mocap age against the
 failsafe thresholds (0.1 s and more), which a sample delivered with the usual milliseconds of
