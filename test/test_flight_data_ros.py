@@ -73,7 +73,9 @@ def test_the_recorded_bag_holds_what_was_published(flight):
     states = [m.data for _, m in msgs["/flight_state"]]
     assert states[0] == "DISARMED" and "FLYING" in states and states[-1] == "DISARMED"
     stamps = np.array([stamp_to_ns(m.header.stamp) for _, m in msgs["/vrpn_mocap/quad/pose"]])
-    assert np.all(np.diff(stamps) > 0) and np.diff(stamps).max() <= 15_000_000          # 13.3 ms nominal
+    # vrpn_mocap's stamps: its 100 Hz poll instants, so at 75 Hz 10 or 20 ms apart, 13.3 ms on average
+    d = np.diff(stamps)
+    assert np.all(d > 0) and d.max() <= 20_000_000 + 1000 and abs(d.mean() - 13_333_333) < 200_000
     assert np.all(np.diff([t for t, _ in msgs["/clock"]]) >= 0)                          # log time in order
     # Against a second witness: every command the mission client received after the recording started
     # is in the bag, with the same values bit for bit.
