@@ -33,7 +33,8 @@ from .config import ConfigError
 
 # The sections a params file of the suite may hold: its nodes and its offline tools' sections.
 SUITE_SECTIONS = frozenset({"quad_sim", "sosm_controller", "quad_bridge", "quad_recorder", "quad_player",
-                            "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid"})
+                            "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid",
+                            "pwm_stage", "quadfly_calibrate", "quadfly_motor_test"})
 
 
 class _Loader(yaml.SafeLoader):
