@@ -151,15 +151,23 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
         g.stop_all()
 
 
+def _shifted(stamp, dt_s: float):
+    ns = max(0, stamp.sec * 1_000_000_000 + stamp.nanosec + round(dt_s * 1e9))
+    out = type(stamp)()
+    out.sec, out.nanosec = divmod(ns, 1_000_000_000)
+    return out
+
+
 def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     """While the mission flies, another publisher sends NaN poses, non-unit quaternions, old and
-    repeated stamps and a wrong frame_id on the mocap topics. The controller must reject and count
+    repeated stamps, stamps 2 s off the clock and a wrong frame_id on the mocap topics. The controller must reject and count
     each, never publish a non-finite command, and the mission must still succeed."""
     domain = new_domain_id()
     out = tmp_path / "flight"
     fly = fly_process(out, domain)
     probe = Probe(domain, "saboteur", use_sim_time=True)
-    sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0}
+    sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0,
+            "stamp_offset": 0}
     try:
         pub = probe.node.create_publisher(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT)
         tw_pub = probe.node.create_publisher(TwistStamped, "/vrpn_mocap/quad/twist", BEST_EFFORT)
@@ -177,12 +185,12 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         state = probe.sub(String, "/flight_state", LATCHED)
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
         probe.spin(2.0)
-        for k in range(40):
+        for k in range(48):
             probe.spin(0.05)
             if not poses:
                 continue
             good = poses[-1]
-            kind = list(sent)[k % 5]
+            kind = list(sent)[k % len(sent)]
             m = PoseStamped()
             m.header.frame_id = "world"
             m.header.stamp = good.header.stamp
@@ -192,7 +200,11 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
             elif kind == "bad_quaternion":
                 m.pose.orientation.w, m.pose.orientation.x = 2.0, 0.0
             elif kind == "stale_stamp":
-                m.header.stamp.sec = max(0, good.header.stamp.sec - 2)
+                # older than the last accepted pose, within input.max_stamp_offset_s of the clock
+                m.header.stamp = _shifted(good.header.stamp, -0.2)
+            elif kind == "stamp_offset":
+                # 2 s off the controller's clock: refused as such before the order is looked at
+                m.header.stamp = _shifted(good.header.stamp, -2.0)
             elif kind == "wrong_frame":
                 m.header.frame_id = "map"
             elif kind == "repeated_stamp":

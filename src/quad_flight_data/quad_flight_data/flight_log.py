@@ -148,6 +148,23 @@ def _interp(series: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(t, series[:, 0], series[:, i]) for i in range(1, 4)])
 
 
+def mocap_gaps(dt_s: np.ndarray) -> tuple[float, np.ndarray]:
+    """(nominal interval [s], which intervals are dropouts) of successive motion-capture stamps.
+
+    vrpn_mocap stamps a pose with its 100 Hz poll instant, so a 75 Hz stream has intervals of 10 and
+    20 ms (13.3 ms on average) and a 240 Hz one bursts µs apart every 10 ms: the median is no nominal
+    interval and 1.5 times it no gap threshold. The nominal interval is the mean interval; a dropout is
+    an interval longer than 1.5 of it, and longer than it plus the spread the quantisation gives (5th to
+    95th percentile of the intervals); the mean is then taken again without the dropouts. A single lost
+    sample that the quantisation hides (75 Hz: 20 ms either way) is not seen, here or anywhere else."""
+    spread = float(np.percentile(dt_s, 95) - np.percentile(dt_s, 5))
+    nominal = float(np.mean(dt_s))
+    for _ in range(2):
+        is_gap = dt_s > max(1.5 * nominal, nominal + spread) + 1e-6
+        nominal = float(np.mean(dt_s[~is_gap])) if not is_gap.all() else nominal
+    return nominal, is_gap
+
+
 def metrics(log: FlightLog) -> dict:
     """Tracking (while FLYING), motion-capture rate and dropouts, commands, link."""
     out: dict = {"bag": log.bag, "duration_s": log.duration_s, "rigid_body": log.rigid_body,
@@ -166,8 +183,8 @@ def metrics(log: FlightLog) -> dict:
                                "rms_axis_m": [float(np.sqrt(np.mean(e[:, i] ** 2))) for i in range(3)]}
     if len(log.mocap) > 2:
         dt = np.diff(log.mocap[:, 0])
-        nominal = float(np.median(dt))
-        gaps = dt[dt > 1.5 * nominal]
+        nominal, is_gap = mocap_gaps(dt)
+        gaps = dt[is_gap]
         span = log.mocap[-1, 0] - log.mocap[0, 0]
         out["mocap"] = {"samples": int(len(log.mocap)), "rate_hz": (len(log.mocap) - 1) / span if span > 0 else math.nan,
                         "dropouts": int(len(gaps)), "max_gap_s": float(dt.max()),

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .flight_log import FlightLog  # noqa: E402
+from .flight_log import FlightLog, mocap_gaps  # noqa: E402
 
 
 def euler_deg(q: np.ndarray) -> np.ndarray:
@@ -134,8 +134,7 @@ def figures(log: FlightLog, out: Path, phases: list[dict] | None = None) -> list
         ax = axs[0, 0]
         dt = np.diff(log.mocap[:, 0]) * 1000
         ax.plot(log.mocap[1:, 0], dt, ".", ms=2, label="interval between poses")
-        nominal = np.median(dt)
-        drop = dt > 1.5 * nominal
+        drop = mocap_gaps(dt / 1000)[1]
         if drop.any():
             ax.plot(log.mocap[1:, 0][drop], dt[drop], "rx", label=f"dropouts ({int(drop.sum())})")
         ax.set_ylabel("ms")
