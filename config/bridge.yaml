@@ -3,6 +3,10 @@ quad_bridge:
   ros__parameters:
     encoding: pwm                 # pwm: RC_CHANNELS_OVERRIDE ch 1-4 [us] | actuator_controls: SET_ACTUATOR_CONTROL_TARGET
     command_timeout_s: 0.05       # a command older than this is never sent (the stage's failsafe acts)
+    max_stamp_offset_s: 0.5       # |stamp - clock - offset| above this: refused (stamp_offset_dropped)
+    estimate_stamp_offset: false  # true: remove a constant offset (stamps on the mocap PC's clock, as the
+                                  # controller's input.estimate_stamp_offset); the age is then the latency above the usual
+    stamp_offset_window: 32       # offset estimate: median of the last 32 commands
     heartbeat_period_s: 1.0
     ack_timeout_s: 0.2
     ack_retries: 10

@@ -150,13 +150,14 @@ def test_stale_command_is_never_sent_and_disarm_sends_minimum_pulses_at_once():
     b.on_flight_state("ARMED", now)
     msgs = p.vehicle_msgs()
     assert [m.get_type() for m in msgs].count("COMMAND_LONG") == 1
-    assert b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.01, now)
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.06, now)      # 60 ms old: never sent
     assert b.counters.stale_dropped == 1
-    # A stamp in the future is no fresher: before, one stamped 10 s ahead passed as fresh (age < 0).
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.01, now)
+    # A stamp far in the future is refused as such (before, one 10 s ahead passed as fresh: age < 0).
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now + 10.0, now)
-    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now + 0.06, now)
-    assert b.counters.stale_dropped == 3
+    assert b.counters.stamp_offset_dropped == 1
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.02, now)      # older than the one sent
+    assert b.counters.out_of_order_dropped == 1 and b.counters.stale_dropped == 1
     rc = [m for m in p.vehicle_msgs() if m.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert len(rc) == 1 and 1100 <= rc[0].chan1_raw <= 2000
     b.on_flight_state("EMERGENCY", now)
@@ -165,6 +166,64 @@ def test_stale_command_is_never_sent_and_disarm_sends_minimum_pulses_at_once():
     assert rc and (rc[0].chan1_raw, rc[0].chan2_raw, rc[0].chan3_raw, rc[0].chan4_raw) == (1000,) * 4
     assert msgs.index(rc[0]) < [m.get_type() for m in msgs].index("COMMAND_LONG")   # pulses first
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now, now)                        # nothing while disarmed
+
+
+class NullEndpoint:
+    """Where the frames would go: counted (the rules are the subject here, not the link)."""
+
+    def __init__(self):
+        self.sent = []
+
+    def send(self, msg, now_s, drop_if_busy=False):
+        self.sent.append((now_s, msg))
+        return True
+
+
+def armed_bridge(**changes) -> Bridge:
+    b = Bridge(dataclasses.replace(BP, **changes), NullEndpoint())
+    b.on_flight_state("ARMED", 0.0)
+    return b
+
+
+@pytest.mark.parametrize("clock_offset_s", [3.0, -3.0, 0.0])
+def test_commands_stamped_on_a_mocap_pc_clock_3_s_off(clock_offset_s):
+    """The controller's commands carry the pose stamps: with vrpn_mocap's use_vrpn_timestamps, the
+    mocap PC's clock. 75 Hz commands, 2 ms after their pose on the local clock, stamps off by ±3 s.
+    Oracle: the schedule itself (which command was delayed, which was forged)."""
+    T, lat, timeout = 1 / 75, 0.002, BP.command_timeout_s
+    t0 = 1000.0
+
+    def stream(b, k0, n, extra_delay=None):
+        sent = []
+        for k in range(k0, k0 + n):
+            t_pose = t0 + k * T                       # on the local clock
+            now = t_pose + lat + (extra_delay.get(k, 0.0) if extra_delay else 0.0)
+            sent.append(b.on_command(4.14, (0.0, 0.0, 0.0), t_pose + clock_offset_s, now, now - t0))
+        return sent
+
+    # Without the estimate: a clock 3 s off refuses every command, by name, and nothing flies.
+    b = armed_bridge()
+    ok = stream(b, 0, 75)
+    if clock_offset_s:
+        assert not any(ok) and b.counters.stamp_offset_dropped == 75 and b.counters.sent == 0
+        assert "3.00 s " + ("ahead of" if clock_offset_s > 0 else "behind") in b.stamps.explain("command", "")
+    else:
+        assert all(ok)
+    # With it: every command is sent; a command that arrives 60 ms late is stale; one 30 ms late is not.
+    b = armed_bridge(estimate_stamp_offset=True)
+    ok = stream(b, 0, 300, extra_delay={100: 0.06, 200: 0.03})
+    assert [k for k, o in enumerate(ok) if not o] == [100]
+    assert b.counters.stale_dropped == 1 and b.counters.stamp_offset_dropped == 0
+    assert b.stamps.offset_s == pytest.approx(clock_offset_s - lat, abs=1e-9)
+    # One command stamped 0.4 s ahead of the stream (within max_stamp_offset_s): sent, and the real
+    # ones behind it are out of order, but only for command_timeout_s of receive time, then re-anchored.
+    t_pose = t0 + 300 * T
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), t_pose + clock_offset_s + 0.4, t_pose + lat, t_pose + lat - t0)
+    ok = stream(b, 301, 20)
+    first = ok.index(True)
+    assert not any(ok[:first]) and all(ok[first:])
+    assert (first - 1) * T <= timeout < (first + 1) * T            # locked out for command_timeout_s at most
+    assert b.counters.reanchored == 1 and b.counters.out_of_order_dropped == first
 
 
 def test_arm_is_retried_until_acknowledged():

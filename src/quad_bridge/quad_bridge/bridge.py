@@ -4,7 +4,14 @@ onboard PWM stage out. No ROS imports; the node calls ``on_command``, ``on_fligh
 Rules (DESIGN §5):
 * one frame per command, the newest only, sent at once; never a queue, never a resend;
 * a command older than ``command_timeout_s`` is never sent (nor extrapolated): the stage's own
-  link-loss failsafe takes over;
+  link-loss failsafe takes over. Its stamp is the pose's, so maybe the mocap PC's clock: judged as the
+  controller judges motion capture (quad_common/stamp_offset.py): a stamp further than
+  ``max_stamp_offset_s`` from the local clock (less the estimated constant offset, with
+  ``estimate_stamp_offset``) is refused as ``stamp_offset``; stamps must increase within the stream
+  (``out_of_order``); the age is the local clock minus the stamp brought onto it (with the estimate:
+  the latency above the usual one). No single command can lock the stream out: when commands arrive
+  but none was in order for ``command_timeout_s`` of receive time, the order is re-anchored on the
+  next one;
 * DISARMED or EMERGENCY from the controller: minimum pulses at once, then a DISARM command;
   ARMED: an ARM command. Both as COMMAND_LONG, retried until COMMAND_ACK;
 * HEARTBEAT at ``heartbeat_period_s``; the vehicle's heartbeats give its age, armed flag and state;
@@ -19,6 +26,7 @@ import math
 from dataclasses import dataclass
 
 from quad_common.config import Validated, param
+from quad_common.stamp_offset import StampOffset
 
 from .mavlink_link import Endpoint, mavlink
 from .mixer import Mixer, MixerParams
@@ -58,7 +66,14 @@ class BridgeParams(Validated):
     encoding: str = param("'pwm': four pulse widths (RC_CHANNELS_OVERRIDE channels 1-4); 'actuator_controls': "
                           "SET_ACTUATOR_CONTROL_TARGET group 0, for a stage that mixes onboard",
                           choices=("pwm", "actuator_controls"))
-    command_timeout_s: float = param("a command older than this is never sent", "s", lo=0.0, lo_open=True, hi=1.0)
+    command_timeout_s: float = param("a command older than this is never sent; with none sent for this long (receive "
+                                     "time) the stamp order is re-anchored", "s", lo=0.0, lo_open=True, hi=1.0)
+    max_stamp_offset_s: float = param("refuse a command whose stamp differs from the local clock at its arrival (less "
+                                      "the estimated offset) by more than this", "s", lo=0.0, lo_open=True, hi=3600.0)
+    estimate_stamp_offset: bool = param("estimate a constant offset between the stamps (the poses', maybe the mocap "
+                                        "PC's clock) and the local clock and remove it")
+    stamp_offset_window: int = param("the offset estimate is the median of the last this many commands' stamp - "
+                                     "clock", "", lo=1, hi=1000)
     heartbeat_period_s: float = param("HEARTBEAT period", "s", lo=0.1, hi=10.0)
     ack_timeout_s: float = param("resend ARM/DISARM when not acknowledged within this", "s", lo=0.01, hi=5.0)
     ack_retries: int = param("how many times ARM/DISARM is sent at most", "", lo=1, hi=100)
@@ -73,6 +88,9 @@ class BridgeCounters:
     commands: int = 0
     sent: int = 0
     stale_dropped: int = 0
+    stamp_offset_dropped: int = 0
+    out_of_order_dropped: int = 0
+    reanchored: int = 0
     busy_dropped: int = 0
     non_finite: int = 0
     saturated: int = 0
@@ -98,6 +116,9 @@ class Bridge:
         self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
         self._next_heartbeat = -math.inf
         self.messages_in: dict[str, int] = {}
+        self.stamps = StampOffset(params.max_stamp_offset_s, params.estimate_stamp_offset, params.stamp_offset_window)
+        self._last_stamp: float | None = None     # stamp of the newest command that passed the stamp rules
+        self._last_rx: float | None = None        # its receive time
 
     # --- outgoing ---------------------------------------------------------------------------------
     def min_pulses(self) -> tuple[float, ...]:
@@ -134,16 +155,28 @@ class Bridge:
             raise ValueError(f"pulses {list(pulses_us)}: four values in [{tm.pwm_min_us}, {tm.pwm_max_us}] µs")
         return self._send_pulses(pulses_us, now_s)
 
-    def on_command(self, thrust_n: float, torque_flu: Vec3, stamp_s: float, now_s: float) -> bool:
-        """A new command_wrench: mixed, mapped, sent now, or dropped (stale, disarmed, busy)."""
+    def on_command(self, thrust_n: float, torque_flu: Vec3, stamp_s: float, now_s: float,
+                   rx_s: float | None = None) -> bool:
+        """A new command_wrench stamped ``stamp_s``, received at ``now_s`` (the local ROS clock, the one
+        the stamps are compared with) and ``rx_s`` (a monotonic receive clock; default now_s): mixed,
+        mapped, sent now, or dropped (non-finite, stamp_offset, out_of_order, stale, disarmed, busy)."""
         c = self.counters
         c.commands += 1
         if not all(math.isfinite(v) for v in (thrust_n, *torque_flu, stamp_s)):
             c.non_finite += 1
             return False
-        # Judged both ways: a command stamped in the future is as wrong as an old one (with a one-sided
-        # rule one future stamp, e.g. from a mocap PC's clock ahead of this one, passed as fresh forever).
-        if abs(now_s - stamp_s) > self.params.command_timeout_s:
+        if not self.stamps.check(stamp_s, now_s):
+            c.stamp_offset_dropped += 1
+            return False
+        rx = now_s if rx_s is None else rx_s
+        timeout = self.params.command_timeout_s
+        if self._last_stamp is not None and stamp_s <= self._last_stamp:
+            if rx - self._last_rx <= timeout:
+                c.out_of_order_dropped += 1
+                return False
+            c.reanchored += 1          # commands arrive, none passed for command_timeout_s: start afresh
+        self._last_stamp, self._last_rx = stamp_s, rx
+        if now_s - self.stamps.local_s(stamp_s) > timeout:
             c.stale_dropped += 1
             return False
         if self.flight_state in ("DISARMED", "EMERGENCY") or not self.armed:

@@ -1,7 +1,8 @@
 """ROS 2 bridge node: command_wrench + flight_state in, signed MAVLink toward the vehicle out.
 The only file of quad_bridge that touches rclpy.
 
-  in   command_wrench   geometry_msgs/WrenchStamped (body FLU; stamp = pose stamp: its age decides)
+  in   command_wrench   geometry_msgs/WrenchStamped (body FLU; stamp = pose stamp: its age decides, judged
+                        as bridge.py says: offset from the local clock, order, age)
   in   flight_state     std_msgs/String (latched): DISARMED/EMERGENCY -> minimum pulses at once
   out  ~/pulses         std_msgs/Float64MultiArray   the four pulse widths sent [µs]
   out  /diagnostics     link statistics: frames, bytes/s, utilisation, loss, rejected, heartbeat age
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -58,7 +60,8 @@ class BridgeNode(Node):
     def _on_command(self, m: WrenchStamped) -> None:
         w = m.wrench
         stamp = stamp_to_s(m.header.stamp)
-        if self.bridge.on_command(w.force.z, (w.torque.x, w.torque.y, w.torque.z), stamp, self._now()):
+        if self.bridge.on_command(w.force.z, (w.torque.x, w.torque.y, w.torque.z), stamp, self._now(),
+                                  time.monotonic()):
             self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
 
     def _on_state(self, m: String) -> None:
@@ -83,7 +86,7 @@ class BridgeNode(Node):
         msg = f"{b.flight_state}, vehicle heartbeat {hb:.1f} s ago"
         if hb > 3.0:
             level, msg = DiagnosticStatus.ERROR, f"no vehicle heartbeat for {hb:.1f} s"
-        elif st.rejected or b.counters.stale_dropped:
+        elif st.rejected or b.counters.stale_dropped or b.counters.stamp_offset_dropped:
             level = DiagnosticStatus.WARN
         kv = {"flight_state": b.flight_state, "stage_armed": str(b.stage_armed),
               "frames_sent": str(st.frames_sent), "bytes_sent": str(st.bytes_sent), "bytes_per_s": f"{rate:.0f}",
@@ -91,6 +94,10 @@ class BridgeNode(Node):
               "frames_received": str(st.frames_received), "lost_from_vehicle": str(st.lost),
               "vehicle_heartbeat_age_s": f"{hb:.2f}", "commands": str(b.counters.commands),
               "commands_sent": str(b.counters.sent), "stale_dropped": str(b.counters.stale_dropped),
+              "stamp_offset_dropped": str(b.counters.stamp_offset_dropped),
+              "out_of_order_dropped": str(b.counters.out_of_order_dropped), "reanchored": str(b.counters.reanchored),
+              "stamp_offset_s": f"{b.stamps.offset_s:.6f}",
+              "last_stamp_minus_clock_s": "nan" if b.stamps.last_s is None else f"{b.stamps.last_s:.6f}",
               "busy_dropped": str(b.counters.busy_dropped + st.dropped_busy), "saturated": str(b.counters.saturated),
               "acks": str(b.counters.acks), "ack_failures": str(b.counters.ack_failures)}
         kv.update({"stage_state": str(b.stage_state), "battery_v": "" if b.battery_voltage_v is None else

@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass, field
 
 from quad_common.config import Validated, param
+from quad_common.stamp_offset import StampOffset
 
 from . import quaternion as qt
 from .quaternion import Quat, Vec3
@@ -159,10 +160,10 @@ def _norm3(v: Vec3) -> float:
 
 class MocapInput:
     def __init__(self, params: MocapInputParams):
+        self.stamps = StampOffset(params.max_stamp_offset_s, params.estimate_stamp_offset, params.stamp_offset_window)
         self.params = params
         self.counters = InputCounters()
         self.last_reject: str | None = None
-        self.last_offset_s: float | None = None       # stamp - clock of the last pose that got that far
         self.source_latched = False                   # set by the flight core while armed
         self._source = "pose_difference" if params.velocity_source == "auto" else params.velocity_source
         self._last: MocapState | None = None
@@ -171,9 +172,17 @@ class MocapInput:
         self._last_twist_stamp: float | None = None
         self._poses: list[tuple[PoseIn, float, float]] = []     # waiting for a twist: (pose, rx_s, t_s)
         self._twists: list[tuple[TwistIn, float]] = []          # waiting for a pose: (twist, rx_s)
-        self._offsets: list[float] = []
         self._diff_base: MocapState | None = None     # the pose that differences are taken from
         self._last_rx_any: float | None = None
+
+    @property
+    def params(self) -> MocapInputParams:
+        return self._params
+
+    @params.setter
+    def params(self, p: MocapInputParams) -> None:
+        self._params = p
+        self.stamps.configure(p.max_stamp_offset_s, p.estimate_stamp_offset, p.stamp_offset_window)
 
     # --- state ----------------------------------------------------------------------------------
     @property
@@ -193,10 +202,12 @@ class MocapInput:
     @property
     def offset_s(self) -> float:
         """The constant stamp offset removed (stamp - local clock): the median estimate, or 0."""
-        if not self.params.estimate_stamp_offset or not self._offsets:
-            return 0.0
-        s = sorted(self._offsets)
-        return s[len(s) // 2]
+        return self.stamps.offset_s
+
+    @property
+    def last_offset_s(self) -> float | None:
+        """stamp - clock of the last pose that got as far as the clock check."""
+        return self.stamps.last_s
 
     def explain(self) -> str | None:
         """Why nothing is being accepted, when the counters can tell (for a refusal), else None."""
@@ -205,10 +216,7 @@ class MocapInput:
             return None
         r = self.last_reject
         if r == "stamp_offset" and self.last_offset_s is not None:
-            ahead = self.last_offset_s - self.offset_s
-            return (f"motion-capture stamps {abs(ahead):.2f} s {'ahead of' if ahead > 0 else 'behind'} this "
-                    f"computer's clock (input.max_stamp_offset_s = {self.params.max_stamp_offset_s}): synchronise "
-                    "the clocks or set input.estimate_stamp_offset")
+            return self.stamps.explain("motion-capture", "input.")
         if self._source == "twist" and c.twists == 0:
             return ("poses arrive but no twist (a server without velocities has no twist topic): "
                     "set input.velocity_source to pose_difference or auto")
@@ -234,14 +242,7 @@ class MocapInput:
         return "stale_stamp" if stamp_s < last else None
 
     def _stamp_check(self, stamp_s: float, clock_s: float, is_pose: bool) -> bool:
-        off = stamp_s - clock_s
-        if is_pose:
-            self.last_offset_s = off
-            if self.params.estimate_stamp_offset:
-                self._offsets.append(off)
-                if len(self._offsets) > self.params.stamp_offset_window:
-                    del self._offsets[0]
-        return abs(off - self.offset_s) <= self.params.max_stamp_offset_s
+        return self.stamps.check(stamp_s, clock_s, record=is_pose)    # poses alone make the estimate
 
     def _reanchor_due(self, rx_s: float) -> bool:
         """Samples keep coming but none was accepted for max_sample_gap_s: re-anchor on this one."""
@@ -298,7 +299,7 @@ class MocapInput:
         if why is not None:
             self._reject(why)
             return None
-        t_s = pose.stamp_s - self.offset_s
+        t_s = self.stamps.local_s(pose.stamp_s)
         if self._source == "pose_difference":
             st = self._accept_from_pose(pose, rx_s, t_s)
             if st is not None:
