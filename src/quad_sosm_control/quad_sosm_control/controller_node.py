@@ -13,6 +13,8 @@ Topics (REP 103: world ENU, body FLU, SI):
                             "t=<s> <STATE>/<FAILSAFE> -> <STATE>/<FAILSAFE>: <reason>"
   out  ~/requests           std_msgs/String (latched, depth 100)  every request applied, as JSON
                             (request_log.py): what a bag needs to replay the flight through the core
+  out  ~/input_log          std_msgs/String (latched, depth 100)  the order and receive times of the poses,
+                            twists and watchdog ticks handled, in batches (input_log.py): the replay is exact
   out  ~/s_q ~/sigma ~/tau_a ~/tau_p   geometry_msgs/Vector3Stamped  (paper body frame A = FRD)
   out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
   out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
@@ -34,7 +36,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    run_node, set_stamp, stamp_to_s)
+from quad_common.stamps import stamp_to_ns
 
+from . import input_log
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
 from .request_log import Request
@@ -55,6 +59,7 @@ class ControllerNode(Node):
         self._poses_window = 0
         self._window_t0 = time.monotonic()
         self._stamps: dict[float, object] = {}    # float stamp -> the exact header stamp it came from
+        self.input_log = input_log.InputLog()
         base = f"/vrpn_mocap/{p.rigid_body}"
         # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
         # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
@@ -69,6 +74,7 @@ class ControllerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
         self.pub_requests = self.create_publisher(String, "~/requests", latched_qos(100))
+        self.pub_input_log = self.create_publisher(String, "~/input_log", latched_qos(100))
         if p.publish_internal_signals:
             self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
             self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
@@ -88,22 +94,34 @@ class ControllerNode(Node):
                                f"K_d {p.gains.kd_diag}, alpha {p.gains.alpha}")
 
     # --- helpers ----------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
+
+    def _rx_ns(self) -> int:
+        return self._now_ns() if self._sim_time else time.monotonic_ns()
 
     def _rx(self) -> float:
-        return self._now() if self._sim_time else time.monotonic_ns() * 1e-9
+        return self._rx_ns() * 1e-9
+
+    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int) -> None:
+        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns):
+            self.pub_input_log.publish(String(data=self.input_log.take()))
 
     def _remember(self, t_s: float, stamp) -> None:
         self._stamps[t_s] = stamp
         if len(self._stamps) > 16:
             del self._stamps[next(iter(self._stamps))]
 
-    def _log_request(self, now_s: float, name: str, ok: bool, message: str, msg_stamp=None) -> None:
+    def _log_request(self, now_s: float, name: str, ok: bool, message: str, msg_stamp=None,
+                     rx_ns: int | None = None) -> None:
         last = self.core.input.last
         self.pub_requests.publish(String(data=Request(
             now_s, None if last is None else last.stamp_s, name, ok, message,
-            None if msg_stamp is None else msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec).to_json()))
+            None if msg_stamp is None else msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec,
+            self.input_log.count, rx_ns).to_json()))
 
     def _on_params(self, p: ControllerParams) -> None:
         self.core.set_params(p)          # atomic between two steps: callbacks are serialised
@@ -176,25 +194,37 @@ class ControllerNode(Node):
         p, o = msg.pose.position, msg.pose.orientation
         pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
         self._remember(pose.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_pose(pose, self._rx(), self._now()), t_in)
+        rx, now = self._rx_ns(), self._now_ns()
+        self._log_input(input_log.POSE, stamp_to_ns(msg.header.stamp), rx, now)
+        self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9), t_in)
 
     def _on_twist(self, msg: TwistStamped) -> None:
         t_in = time.perf_counter()
         v, w = msg.twist.linear, msg.twist.angular
         tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
         self._remember(tw.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_twist(tw, self._rx(), self._now()), t_in)
+        rx, now = self._rx_ns(), self._now_ns()
+        self._log_input(input_log.TWIST, stamp_to_ns(msg.header.stamp), rx, now)
+        self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9), t_in)
 
     def _on_watchdog(self) -> None:
-        self._publish(self.core.tick(self._rx(), self._now()))
+        rx, now = self._rx_ns(), self._now_ns()
+        sup = self.core.supervisor
+        n = len(sup.transitions)
+        cmd = self.core.tick(rx * 1e-9, now * 1e-9)
+        if cmd is not None or len(sup.transitions) != n:     # a tick that changed nothing need not be replayed
+            self._log_input(input_log.TICK, 0, rx, now)
+        if self.input_log.due(rx):
+            self.pub_input_log.publish(String(data=self.input_log.take()))
+        self._publish(cmd)
 
     def _trigger(self, name, fn):
         with_rx = name in ("arm", "takeoff")     # the requests that judge the mocap age
 
         def cb(request, response):
-            now = self._now()
-            response.success, response.message = fn(now, self._rx()) if with_rx else fn(now)
-            self._log_request(now, name, response.success, response.message)
+            now, rx = self._now(), self._rx_ns()
+            response.success, response.message = fn(now, rx * 1e-9) if with_rx else fn(now)
+            self._log_request(now, name, response.success, response.message, rx_ns=rx)
             if response.success:
                 self.get_logger().info(f"{name}: accepted: {response.message}")
             else:
@@ -204,9 +234,9 @@ class ControllerNode(Node):
         return cb
 
     def _on_estop(self, request, response):
-        now = self._now()
-        (response.success, response.message), cmd = self.core.emergency_stop(now)
-        self._log_request(now, "emergency_stop", response.success, response.message)
+        now, rx = self._now(), self._rx_ns()
+        (response.success, response.message), cmd = self.core.emergency_stop(now, rx * 1e-9)
+        self._log_request(now, "emergency_stop", response.success, response.message, rx_ns=rx)
         self._publish(cmd)      # motors off now, not at the next pose
         self.get_logger().error("emergency_stop: motors off")
         return response

@@ -9,6 +9,11 @@ is measured on it, from the moment the last accepted sample was received, whatev
 (``MocapState.t_s``). The controller computes once per accepted pose (event-driven), with the
 measured sample interval; ``tick`` is the watchdog, called from a timer, which produces the failsafe
 commands when the poses stop.
+
+Command stamps are on the motion-capture stamps' time base: a command computed from a pose carries its
+stamp; a command made without one (watchdog, emergency stop) carries the last accepted pose's stamp
+plus the receive-clock time since it was received (``command_stamp_s``). So the command stream stays in
+order on one clock even when the stamps are the mocap PC's clock 3 s off (the bridge checks both).
 """
 from __future__ import annotations
 
@@ -54,7 +59,7 @@ class ControllerParams(Validated):
 class Command:
     """What the node publishes on command_wrench (body FLU)."""
 
-    stamp_s: float           # stamp of the pose it was computed from; ``now`` for watchdog commands
+    stamp_s: float           # stamp of the pose it was computed from; FlightCore.command_stamp_s without one
     thrust_n: float          # force.z [N]
     torque_flu: Vec3         # [N·m]
     source: str              # control | idle | failsafe_level | failsafe_descend | off
@@ -154,9 +159,17 @@ class FlightCore:
                              p.landing_speed_mps), self.input.last.t_s)
         return ok, why
 
-    def emergency_stop(self, now_s: float) -> tuple[tuple[bool, str], Command]:
+    def command_stamp_s(self, rx_s: float, now_s: float) -> float:
+        """The stamp of a command made at receive time ``rx_s`` without a pose: the last accepted pose's
+        stamp plus the receive-clock time since it (before any pose: the ROS clock plus the offset)."""
+        last = self.input.last
+        if last is None:
+            return now_s + self.input.offset_s
+        return last.stamp_s + max(0.0, rx_s - last.rx_s)
+
+    def emergency_stop(self, now_s: float, rx_s: float | None = None) -> tuple[tuple[bool, str], Command]:
         res = self.supervisor.emergency_stop(now_s)
-        return res, self._zero(now_s, "off")
+        return res, self._zero(self.command_stamp_s(now_s if rx_s is None else rx_s, now_s), "off")
 
     def set_pose_setpoint(self, pos_enu: Vec3, now_s: float) -> tuple[bool, str]:
         if self.state is not FlightState.FLYING:
@@ -224,20 +237,21 @@ class FlightCore:
         return None if st is None else self._on_state(st, now_s)
 
     def tick(self, rx_s: float, now_s: float | None = None) -> Command | None:
-        """Watchdog at receive time ``rx_s``: the failsafe command to publish now (stamped ``now_s``, the
-        ROS clock), or None while poses flow."""
+        """Watchdog at receive time ``rx_s`` (ROS clock ``now_s``, transitions are logged on it): the
+        failsafe command to publish now (stamped ``command_stamp_s``), or None while poses flow."""
         now_s = rx_s if now_s is None else now_s
         before = self.state
         fs = self.supervisor.watchdog(now_s, self.mocap_age_s(rx_s), self._last_z())
+        stamp = self.command_stamp_s(rx_s, now_s)
         if fs is Failsafe.LEVEL_HOLD:
             g = self.params.gains
-            return self._emit(now_s, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
+            return self._emit(stamp, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
         if fs is Failsafe.DESCEND:
             g = self.params.gains
-            return self._emit(now_s, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
+            return self._emit(stamp, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
                               ZERO, "failsafe_descend")
         if before is not self.state:      # disarmed by the watchdog: say so to the motors at once
-            return self._zero(now_s, "off")
+            return self._zero(stamp, "off")
         return None
 
     # --- the loop ---------------------------------------------------------------------------
