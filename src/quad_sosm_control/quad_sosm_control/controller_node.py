@@ -103,11 +103,22 @@ class ControllerNode(Node):
     def _rx_ns(self) -> int:
         return self._now_ns() if self._sim_time else time.monotonic_ns()
 
+    def _received(self, info) -> tuple[int, int, int]:
+        """(rx_ns, now_ns, waited_ns) of a message: when DDS received it, on the receive clock and on the ROS
+        clock, and how long it then waited in this node's queue (the rmw's received_timestamp, system
+        clock). In simulated time the clock stands still while a lockstep sim waits: waited 0, rx now."""
+        now = self._now_ns()
+        if self._sim_time:
+            return now, now, 0
+        recv = info.get("received_timestamp") if info else None
+        waited = max(0, time.time_ns() - recv) if recv else 0
+        return time.monotonic_ns() - waited, now - waited, waited
+
     def _rx(self) -> float:
         return self._rx_ns() * 1e-9
 
-    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int) -> None:
-        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns):
+    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, waited_ns: int = 0) -> None:
+        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns, waited_ns):
             self.pub_input_log.publish(String(data=self.input_log.take()))
 
     def _remember(self, t_s: float, stamp) -> None:
@@ -188,24 +199,24 @@ class ControllerNode(Node):
             self.pub_ref.publish(r)
 
     # --- callbacks --------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped) -> None:
+    def _on_pose(self, msg: PoseStamped, info=None) -> None:
         t_in = time.perf_counter()
         self._poses_window += 1
         p, o = msg.pose.position, msg.pose.orientation
         pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
         self._remember(pose.stamp_s, msg.header.stamp)
-        rx, now = self._rx_ns(), self._now_ns()
-        self._log_input(input_log.POSE, stamp_to_ns(msg.header.stamp), rx, now)
-        self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9), t_in)
+        rx, now, waited = self._received(info)
+        self._log_input(input_log.POSE, stamp_to_ns(msg.header.stamp), rx, now, waited)
+        self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, waited * 1e-9), t_in)
 
-    def _on_twist(self, msg: TwistStamped) -> None:
+    def _on_twist(self, msg: TwistStamped, info=None) -> None:
         t_in = time.perf_counter()
         v, w = msg.twist.linear, msg.twist.angular
         tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
         self._remember(tw.stamp_s, msg.header.stamp)
-        rx, now = self._rx_ns(), self._now_ns()
-        self._log_input(input_log.TWIST, stamp_to_ns(msg.header.stamp), rx, now)
-        self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9), t_in)
+        rx, now, waited = self._received(info)
+        self._log_input(input_log.TWIST, stamp_to_ns(msg.header.stamp), rx, now, waited)
+        self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9, waited * 1e-9), t_in)
 
     def _on_watchdog(self) -> None:
         rx, now = self._rx_ns(), self._now_ns()
