@@ -226,6 +226,37 @@ def test_commands_stamped_on_a_mocap_pc_clock_3_s_off(clock_offset_s):
     assert b.counters.reanchored == 1 and b.counters.out_of_order_dropped == first
 
 
+@pytest.mark.parametrize("clock_offset_s", [3.0, -3.0])
+def test_the_controllers_whole_command_stream_passes_the_bridge_with_a_mocap_clock_3_s_off(clock_offset_s):
+    """The controller core's own commands, poses stamped 3 s off: the control commands carry the pose
+    stamps, the failsafe commands of the watchdog (mocap stops) are stamped on the same time base
+    (FlightCore.command_stamp_s), so the bridge, estimating the offset, sends every one, in order."""
+    from test_mocap_input import core_params, fly_to_hover
+    from quad_sosm_control.flight_core import FlightCore
+    core = FlightCore(core_params(velocity_source="twist", estimate_stamp_offset=True))
+    b = armed_bridge(estimate_stamp_offset=True)
+    sent, cmds = [], []
+
+    def to_bridge(cmd, now):
+        if cmd is not None:
+            cmds.append(cmd)
+            sent.append(b.on_command(cmd.thrust_n, cmd.torque_flu, cmd.stamp_s, now + 0.002, now + 0.002))
+    orig = core.on_twist
+    core.on_twist = lambda tw, rx, now, waited=0.0: (lambda c: (to_bridge(c, now), c)[1])(orig(tw, rx, now, waited))
+    t, _ = fly_to_hover(core, offset_s=clock_offset_s)
+    assert len(cmds) > 100 and all(sent)
+    tick = t
+    while core.state.value != "DISARMED":          # the poses stop: level, descend, motors off
+        tick += core.params.watchdog_period_s
+        to_bridge(core.tick(tick, tick), tick)
+    sources = {c.source for c in cmds}
+    assert {"failsafe_level", "failsafe_descend", "off"} <= sources
+    assert all(sent), [(c.source, c.stamp_s) for c, ok in zip(cmds, sent) if not ok][:5]
+    stamps = [c.stamp_s for c in cmds]
+    assert all(a < b_ for a, b_ in zip(stamps, stamps[1:]))
+    assert b.counters.stamp_offset_dropped == b.counters.out_of_order_dropped == b.counters.stale_dropped == 0
+
+
 def test_arm_is_retried_until_acknowledged():
     p = Pair()
     b = p.bridge

@@ -76,6 +76,29 @@ def test_hil_mission_over_a_pty_serial_link_at_57600_baud(tmp_path):
     assert int(link["busy_dropped"]) < 10
 
 
+def test_hil_mission_with_the_mocap_pc_clock_3_s_ahead(tmp_path):
+    """vrpn_mocap use_vrpn_timestamps with a mocap PC 3 s ahead: the poses, and so the commands, are
+    stamped on its clock. The controller and the bridge estimate the offset (both
+    estimate_stamp_offset: true) and fly; before, the bridge's |now - stamp| rule dropped every command.
+    Tolerances: as the other HIL flights; the offsets within 20 ms of 3 s (the estimate is the median of
+    stamp - clock, which includes the 10 ms mocap latency and the delivery)."""
+    sim = tmp_path / "sim_clock.yaml"
+    sim.write_text("quad_sim:\n  ros__parameters:\n    mocap:\n      stamps: server\n      server_clock_offset_s: 3.0\n")
+    ctrl = tmp_path / "ctrl_clock.yaml"
+    ctrl.write_text("sosm_controller:\n  ros__parameters:\n    input:\n      estimate_stamp_offset: true\n")
+    bridge = tmp_path / "bridge_clock.yaml"
+    bridge.write_text("quad_bridge:\n  ros__parameters:\n    estimate_stamp_offset: true\n")
+    out = tmp_path / "hil"
+    s = fly.fly(out, SIM + [sim], CTRL + [ctrl], MISSION, domain_id=new_domain_id(), wall_timeout_s=120.0,
+                progress=False, hil=fly.HilSpec(link="udp", shaper=False, bridge_files=(CONFIG / "bridge.yaml", bridge)))
+    check_tracking(s)
+    d = s["diagnostics"]
+    link, ctl = d["quad_bridge: link"], d["sosm_controller: flight"]
+    assert abs(float(ctl["stamp_offset_s"]) - 3.0) < 0.02 and abs(float(link["stamp_offset_s"]) - 3.0) < 0.02, (ctl, link)
+    assert int(link["stamp_offset_dropped"]) == 0 and int(ctl["rejected_stamp_offset"]) == 0
+    assert int(link["commands_sent"]) > 500, link             # it flew through the bridge
+
+
 def test_injected_unsigned_replayed_and_forged_frames_are_rejected(tmp_path, monkeypatch):
     sent = {"unsigned": 0, "replayed": 0, "forged": 0}
 

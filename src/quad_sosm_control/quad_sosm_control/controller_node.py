@@ -199,7 +199,7 @@ class ControllerNode(Node):
             self.pub_ref.publish(r)
 
     # --- callbacks --------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped, info=None) -> None:
+    def _on_pose(self, msg: PoseStamped, info) -> None:
         t_in = time.perf_counter()
         self._poses_window += 1
         p, o = msg.pose.position, msg.pose.orientation
@@ -209,7 +209,7 @@ class ControllerNode(Node):
         self._log_input(input_log.POSE, stamp_to_ns(msg.header.stamp), rx, now, waited)
         self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, waited * 1e-9), t_in)
 
-    def _on_twist(self, msg: TwistStamped, info=None) -> None:
+    def _on_twist(self, msg: TwistStamped, info) -> None:
         t_in = time.perf_counter()
         v, w = msg.twist.linear, msg.twist.angular
         tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
