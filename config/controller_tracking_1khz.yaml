@@ -18,7 +18,6 @@ sosm_controller:
       velocity_filter_tau_s: 0.02
       max_quaternion_norm_error: 0.05
       max_sample_gap_s: 0.1
-      max_queue_delay_s: 0.02          # waited longer in the receive queue (a starved process's backlog): late
       pending_depth: 5                  # poses/twists waiting for their partner (vrpn_mocap: KEEP_LAST 5)
       min_difference_interval_s: 0.002  # pose differences over at least this (driver bursts: µs apart)
       max_stamp_offset_s: 0.5           # |stamp - local clock - offset| above this: rejected (stamp_offset)

@@ -242,7 +242,7 @@ def test_the_controllers_whole_command_stream_passes_the_bridge_with_a_mocap_clo
             cmds.append(cmd)
             sent.append(b.on_command(cmd.thrust_n, cmd.torque_flu, cmd.stamp_s, now + 0.002, now + 0.002))
     orig = core.on_twist
-    core.on_twist = lambda tw, rx, now, waited=0.0: (lambda c: (to_bridge(c, now), c)[1])(orig(tw, rx, now, waited))
+    core.on_twist = lambda tw, rx, now, old=False: (lambda c: (to_bridge(c, now), c)[1])(orig(tw, rx, now, old))
     t, _ = fly_to_hover(core, offset_s=clock_offset_s)
     assert len(cmds) > 100 and all(sent)
     tick = t

@@ -99,6 +99,7 @@ def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path
     same = json.loads((tmp_path / "same" / "rerun.json").read_text())
     assert same["identical"] and same["commands_replayed"] == same["commands_recorded"] > 3000
     assert same["requests"] >= 8 and same["requests_unplaced"] == 0
+    assert same["input_log"] and same["inputs_missing"] == 0           # in the controller's order and times
     assert all(f["max_abs"] == 0.0 for f in same["fields"].values())
     # other gains: what would have been commanded differs, from the take-off on (the mission phases
     # are the recorded ones: the replay is open loop)

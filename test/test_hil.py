@@ -80,8 +80,7 @@ def test_hil_mission_with_the_mocap_pc_clock_3_s_ahead(tmp_path):
     """vrpn_mocap use_vrpn_timestamps with a mocap PC 3 s ahead: the poses, and so the commands, are
     stamped on its clock. The controller and the bridge estimate the offset (both
     estimate_stamp_offset: true) and fly; before, the bridge's |now - stamp| rule dropped every command.
-    Tolerances: as the other HIL flights; the offsets within 20 ms of 3 s (the estimate is the median of
-    stamp - clock, which includes the 10 ms mocap latency and the delivery)."""
+    Tolerances: as the other HIL flights."""
     sim = tmp_path / "sim_clock.yaml"
     sim.write_text("quad_sim:\n  ros__parameters:\n    mocap:\n      stamps: server\n      server_clock_offset_s: 3.0\n")
     ctrl = tmp_path / "ctrl_clock.yaml"
@@ -94,7 +93,9 @@ def test_hil_mission_with_the_mocap_pc_clock_3_s_ahead(tmp_path):
     check_tracking(s)
     d = s["diagnostics"]
     link, ctl = d["quad_bridge: link"], d["sosm_controller: flight"]
-    assert abs(float(ctl["stamp_offset_s"]) - 3.0) < 0.02 and abs(float(link["stamp_offset_s"]) - 3.0) < 0.02, (ctl, link)
+    # stamp - clock = 3 s less the latency (mocap 10 ms, delivery, and for the bridge the controller): 3 s
+    # less a positive latency under 0.1 s, on both
+    assert 2.9 < float(ctl["stamp_offset_s"]) < 3.0 and 2.9 < float(link["stamp_offset_s"]) < 3.0, (ctl, link)
     assert int(link["stamp_offset_dropped"]) == 0 and int(ctl["rejected_stamp_offset"]) == 0
     assert int(link["commands_sent"]) > 500, link             # it flew through the bridge
 

@@ -200,25 +200,18 @@ def test_a_mocap_clock_3_s_off_is_refused_by_name_or_removed_and_the_failsafe_ru
         assert 0.0 < err <= core.params.watchdog_period_s + 1e-9, (stage, err)
 
 
-def test_a_backlog_in_the_receive_queue_is_rejected_as_late_and_the_newest_wins():
-    """A starved controller finds five poses and twists in its KEEP_LAST-5 queues: those that waited
-    longer than max_queue_delay_s are late (counted), the newest, taken at once, is accepted."""
+def test_a_backlog_handed_in_as_superseded_is_counted_and_the_newest_wins():
+    """A starved controller finds five poses and twists in its KEEP_LAST-5 queues: the node hands in all
+    but the newest of each as superseded; they are counted, the newest is accepted."""
     core = FlightCore(core_params(velocity_source="twist"))
-    limit = core.params.input.max_queue_delay_s
     for k in range(5):                                  # handled at once, on time
         core.on_pose(PoseIn(k / 75, "world", (0, 0, 0), LEVEL), k / 75, k / 75)
         core.on_twist(TwistIn(k / 75, "world", (0, 0, 0), (0, 0, 0)), k / 75, k / 75)
-    stall_end = 10 / 75 + 0.001                         # then nothing handled until here
-    got = []
-    for k in range(5, 11):
-        rx = k / 75
-        waited = stall_end - rx
-        got.append(core.on_pose(PoseIn(k / 75, "world", (0, 0, 0), LEVEL), rx, rx, waited))
-        got.append(core.on_twist(TwistIn(k / 75, "world", (0, 0, 0), (0, 0, 0)), rx, rx, waited))
-    late = [k for k in range(5, 11) if stall_end - k / 75 > limit]
+    got = [core.on_pose(PoseIn(k / 75, "world", (0, 0, 0), LEVEL), k / 75, k / 75, k < 10) for k in range(5, 11)]
+    got += [core.on_twist(TwistIn(k / 75, "world", (0, 0, 0), (0, 0, 0)), k / 75, k / 75, k < 10) for k in range(5, 11)]
     c = core.input.counters
-    assert c.rejected["late"] == c.twist_rejected["late"] == len(late) >= 4
-    assert core.input.last.stamp_s == 10 / 75 and got[-1] is not None
+    assert c.rejected["superseded"] == c.twist_rejected["superseded"] == 5
+    assert core.input.last.stamp_s == 10 / 75 and got[-1] is not None and not any(got[:-1])
     invariant(core.input)
 
 

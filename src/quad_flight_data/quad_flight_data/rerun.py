@@ -265,15 +265,15 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                                         f"{'ok' if ok else 'refused'} ({msg})")
         note_state()
 
-    def feed(topic: str, m, rx_s: float, now_s: float, waited_s: float = 0.0) -> None:
+    def feed(topic: str, m, rx_s: float, now_s: float, superseded: bool = False) -> None:
         s = stamp_to_s(m.header.stamp)
         stamp_ns_of[s] = stamp_to_ns(m.header.stamp)
         if topic == t_pose:
             p, o = m.pose.position, m.pose.orientation
-            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), rx_s, now_s, waited_s))
+            emit(core.on_pose(PoseIn(s, m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z)), rx_s, now_s, superseded))
         else:
             v, w = m.twist.linear, m.twist.angular
-            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), rx_s, now_s, waited_s))
+            emit(core.on_twist(TwistIn(s, m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z)), rx_s, now_s, superseded))
         note_state()
 
     # 1. Exact, from the controller's input log: its order, its receive and ROS clock times, its ticks;
@@ -310,7 +310,7 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
             e = q.popleft()
             used.add(id(e))
             logged_upto_ns = max(logged_upto_ns, ev.stamp_ns)
-            feed(e[2], e[3], ev.rx_ns * 1e-9, ev.now_ns * 1e-9, ev.waited_ns * 1e-9)
+            feed(e[2], e[3], ev.rx_ns * 1e-9, ev.now_ns * 1e-9, bool(ev.superseded))
             if progress and idx % 2000 == 0:
                 progress(idx / max(1, len(log_events) + len(mocap)))
         n_logged = len(log_events)

@@ -64,9 +64,9 @@ class ControllerNode(Node):
         # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
         # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
-        self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
+        self._sub_pose = self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
         if p.input.velocity_source in ("twist", "auto"):
-            self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
+            self._sub_twist = self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
         self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
@@ -103,22 +103,32 @@ class ControllerNode(Node):
     def _rx_ns(self) -> int:
         return self._now_ns() if self._sim_time else time.monotonic_ns()
 
-    def _received(self, info) -> tuple[int, int, int]:
-        """(rx_ns, now_ns, waited_ns) of a message: when DDS received it, on the receive clock and on the ROS
-        clock, and how long it then waited in this node's queue (the rmw's received_timestamp, system
-        clock). In simulated time the clock stands still while a lockstep sim waits: waited 0, rx now."""
+    def _received(self, info) -> tuple[int, int]:
+        """(rx_ns, now_ns) of a message: when DDS received it, on the receive clock and on the ROS clock
+        (the rmw's received_timestamp, system clock, less the time it then waited in this node's queue).
+        In simulated time the clock stands still while a lockstep sim waits: now."""
         now = self._now_ns()
         if self._sim_time:
-            return now, now, 0
+            return now, now
         recv = info.get("received_timestamp") if info else None
         waited = max(0, time.time_ns() - recv) if recv else 0
-        return time.monotonic_ns() - waited, now - waited, waited
+        return time.monotonic_ns() - waited, now - waited
+
+    @staticmethod
+    def _queued(sub, first) -> list:
+        """The message in hand and what the subscription's queue already holds behind it (a burst, or the
+        backlog of a process starved of CPU), oldest first, as (msg, info): newest wins."""
+        out = [first]
+        with sub.handle:
+            while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                out.append(m)
+        return out
 
     def _rx(self) -> float:
         return self._rx_ns() * 1e-9
 
-    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, waited_ns: int = 0) -> None:
-        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns, waited_ns):
+    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, superseded: bool = False) -> None:
+        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns, int(superseded)):
             self.pub_input_log.publish(String(data=self.input_log.take()))
 
     def _remember(self, t_s: float, stamp) -> None:
@@ -200,23 +210,29 @@ class ControllerNode(Node):
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_pose(self, msg: PoseStamped, info) -> None:
-        t_in = time.perf_counter()
-        self._poses_window += 1
-        p, o = msg.pose.position, msg.pose.orientation
-        pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
-        self._remember(pose.stamp_s, msg.header.stamp)
-        rx, now, waited = self._received(info)
-        self._log_input(input_log.POSE, stamp_to_ns(msg.header.stamp), rx, now, waited)
-        self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, waited * 1e-9), t_in)
+        batch = self._queued(self._sub_pose, (msg, info))
+        for k, (m, inf) in enumerate(batch):
+            t_in = time.perf_counter()
+            self._poses_window += 1
+            p, o = m.pose.position, m.pose.orientation
+            pose = PoseIn(stamp_to_s(m.header.stamp), m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
+            self._remember(pose.stamp_s, m.header.stamp)
+            rx, now = self._received(inf)
+            old = k < len(batch) - 1
+            self._log_input(input_log.POSE, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, old), t_in)
 
     def _on_twist(self, msg: TwistStamped, info) -> None:
-        t_in = time.perf_counter()
-        v, w = msg.twist.linear, msg.twist.angular
-        tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
-        self._remember(tw.stamp_s, msg.header.stamp)
-        rx, now, waited = self._received(info)
-        self._log_input(input_log.TWIST, stamp_to_ns(msg.header.stamp), rx, now, waited)
-        self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9, waited * 1e-9), t_in)
+        batch = self._queued(self._sub_twist, (msg, info))
+        for k, (m, inf) in enumerate(batch):
+            t_in = time.perf_counter()
+            v, w = m.twist.linear, m.twist.angular
+            tw = TwistIn(stamp_to_s(m.header.stamp), m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
+            self._remember(tw.stamp_s, m.header.stamp)
+            rx, now = self._received(inf)
+            old = k < len(batch) - 1
+            self._log_input(input_log.TWIST, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9, old), t_in)
 
     def _on_watchdog(self) -> None:
         rx, now = self._rx_ns(), self._now_ns()

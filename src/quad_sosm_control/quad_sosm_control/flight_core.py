@@ -225,16 +225,16 @@ class FlightCore:
         return True, f"started {src.name}"
 
     # --- inputs -----------------------------------------------------------------------------
-    def on_pose(self, pose: PoseIn, rx_s: float, now_s: float, waited_s: float = 0.0) -> Command | None:
-        """A pose received at ``rx_s`` (receive clock) when the ROS clock read ``now_s``, handled ``waited_s``
-        later."""
+    def on_pose(self, pose: PoseIn, rx_s: float, now_s: float, superseded: bool = False) -> Command | None:
+        """A pose received at ``rx_s`` (receive clock) when the ROS clock read ``now_s`` (``superseded``: a
+        newer one was already in the queue)."""
         self.input.source_latched = self.state is not FlightState.DISARMED   # auto: decided while disarmed
-        st = self.input.on_pose(pose, rx_s, now_s, waited_s)
+        st = self.input.on_pose(pose, rx_s, now_s, superseded)
         return None if st is None else self._on_state(st, now_s)
 
-    def on_twist(self, twist: TwistIn, rx_s: float, now_s: float, waited_s: float = 0.0) -> Command | None:
+    def on_twist(self, twist: TwistIn, rx_s: float, now_s: float, superseded: bool = False) -> Command | None:
         self.input.source_latched = self.state is not FlightState.DISARMED
-        st = self.input.on_twist(twist, rx_s, now_s, waited_s)
+        st = self.input.on_twist(twist, rx_s, now_s, superseded)
         return None if st is None else self._on_state(st, now_s)
 
     def tick(self, rx_s: float, now_s: float | None = None) -> Command | None:

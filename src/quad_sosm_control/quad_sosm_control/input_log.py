@@ -8,10 +8,10 @@ clock), in which order the executor handled poses and twists of one burst, which
 it (best effort), and the watchdog ticks that changed something. The log gives exactly that, one event
 per handled input:
 
-    [kind, stamp_ns, rx_ns, now_ns, waited_ns]
+    [kind, stamp_ns, rx_ns, now_ns, superseded]
         kind "p" pose, "t" twist (stamp_ns: its header stamp; rx_ns, now_ns: when DDS received it;
-        waited_ns: how long it then waited in the controller's queue), "w" watchdog tick that produced a
-        command or a transition (stamp_ns and waited_ns 0)
+        superseded 1: a newer one was already in the queue, handled as such), "w" watchdog tick that
+        produced a command or a transition (stamp_ns and superseded 0)
 
 Events are published in batches (one String message, JSON ``{"i": index of the first event, "e": [...]}``),
 at most ``BATCH`` events or ``FLUSH_S`` of receive time old: a few messages a second, not one per
@@ -35,7 +35,7 @@ class InputEvent:
     stamp_ns: int
     rx_ns: int
     now_ns: int
-    waited_ns: int = 0
+    superseded: int = 0
 
 
 class InputLog:
@@ -46,11 +46,11 @@ class InputLog:
         self._pending: list[InputEvent] = []
         self._first = 0
 
-    def add(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, waited_ns: int = 0) -> bool:
+    def add(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, superseded: int = 0) -> bool:
         """Record one event; True when a batch is full."""
         if not self._pending:
             self._first = self.count
-        self._pending.append(InputEvent(kind, stamp_ns, rx_ns, now_ns, waited_ns))
+        self._pending.append(InputEvent(kind, stamp_ns, rx_ns, now_ns, superseded))
         self.count += 1
         return len(self._pending) >= BATCH
 
@@ -65,7 +65,7 @@ class InputLog:
 
 
 def encode(first: int, events: list[InputEvent]) -> str:
-    return json.dumps({"i": first, "e": [[e.kind, e.stamp_ns, e.rx_ns, e.now_ns, e.waited_ns] for e in events]},
+    return json.dumps({"i": first, "e": [[e.kind, e.stamp_ns, e.rx_ns, e.now_ns, e.superseded] for e in events]},
                       separators=(",", ":"))
 
 

@@ -24,9 +24,9 @@ small buffers (``pending_depth``, as the driver's KEEP_LAST 5) and pair by the n
 Pose differences are taken over at least ``min_difference_interval_s`` (the poses of one burst are
 microseconds apart on the driver's clock: their difference is not a velocity).
 
-A starved controller process works through a backlog in its subscription queue (KEEP_LAST 5): a sample
-that waited there longer than ``max_queue_delay_s`` (the node measures it from the DDS receive time) is
-rejected as ``late``, so that the newest wins and no command is computed from data a backlog old.
+Newest wins: when the node handles a sample, it takes whatever else its subscription queue already holds
+(a burst, or the backlog of a controller starved of CPU) and hands the older ones in as ``superseded``:
+counted, never computed on, so no command is made from data a backlog old.
 
 Implausible values (finite but absurd) are rejected here, each with its reason, and never reach the
 control law: a position outside the box the motion-capture volume can report, a jump from the last
@@ -76,9 +76,6 @@ class MocapInputParams(Validated):
     max_sample_gap_s: float = param("a longer gap between samples restarts the velocity estimate and the "
                                     "control law; samples arriving with none accepted for this long "
                                     "re-anchor the stream", "s", lo=0.0, lo_open=True, hi=10.0)
-    max_queue_delay_s: float = param("reject a sample that waited longer than this in the controller's receive queue "
-                                     "(DDS receive time to callback; a starved process works through a backlog: "
-                                     "newest wins). 0 in simulated time", "s", lo=0.0, lo_open=True, hi=1.0)
     max_stamp_offset_s: float = param("reject a sample whose stamp differs from the local clock at its "
                                       "arrival (less the estimated offset) by more than this", "s",
                                       lo=0.0, lo_open=True, hi=3600.0)
@@ -132,9 +129,9 @@ class MocapState:
     t_s: float = 0.0       # the stamp on the local clock: stamp_s - estimated offset
 
 
-POSE_REASONS = ("late", "wrong_frame", "non_finite", "bad_quaternion", "implausible_position", "implausible_jump",
+POSE_REASONS = ("superseded", "wrong_frame", "non_finite", "bad_quaternion", "implausible_position", "implausible_jump",
                 "implausible_speed", "stamp_offset", "stale_stamp", "repeated_stamp", "unpaired")
-TWIST_REASONS = ("late", "wrong_frame", "non_finite", "implausible_speed", "implausible_rate", "stamp_offset",
+TWIST_REASONS = ("superseded", "wrong_frame", "non_finite", "implausible_speed", "implausible_rate", "stamp_offset",
                  "stale_stamp", "repeated_stamp", "unpaired", "unused")
 REJECT_REASONS = POSE_REASONS
 
@@ -286,13 +283,13 @@ class MocapInput:
         return None
 
     # --- inputs ---------------------------------------------------------------------------------
-    def on_pose(self, pose: PoseIn, rx_s: float, clock_s: float, waited_s: float = 0.0) -> MocapState | None:
-        """A pose received (by DDS) at ``rx_s`` on the receive clock, ``clock_s`` on the ROS clock, handled
-        ``waited_s`` later (its time in the subscription's queue)."""
+    def on_pose(self, pose: PoseIn, rx_s: float, clock_s: float, superseded: bool = False) -> MocapState | None:
+        """A pose received at ``rx_s`` on the receive clock, ``clock_s`` on the ROS clock; ``superseded``: a
+        newer pose had arrived by the time it was handled (the node takes what its queue holds)."""
         self.counters.poses += 1
         p = self.params
-        if waited_s > p.max_queue_delay_s:
-            self._reject("late")              # a backlog: newer samples are behind it in the queue
+        if superseded:
+            self._reject("superseded")
             return None
         if pose.frame_id != p.world_frame_id:
             self._reject("wrong_frame")
@@ -329,11 +326,11 @@ class MocapInput:
             self._reject("unpaired")
         return None
 
-    def on_twist(self, twist: TwistIn, rx_s: float, clock_s: float, waited_s: float = 0.0) -> MocapState | None:
+    def on_twist(self, twist: TwistIn, rx_s: float, clock_s: float, superseded: bool = False) -> MocapState | None:
         self.counters.twists += 1
         p = self.params
-        if self._source == "twist" and waited_s > p.max_queue_delay_s:
-            self._reject_twist("late")
+        if superseded:
+            self._reject_twist("superseded" if self._source == "twist" else "unused")
             return None
         if self._source != "twist":
             if p.velocity_source == "auto" and not self.source_latched and self._valid_twist(twist, clock_s):
