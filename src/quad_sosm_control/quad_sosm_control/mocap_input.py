@@ -150,8 +150,10 @@ class InputCounters:
 
     @property
     def rejected_total(self) -> int:
-        """Rejections that say something is wrong (twists unused by pose differences are not)."""
-        return sum(self.rejected.values()) + sum(n for r, n in self.twist_rejected.items() if r != "unused")
+        """Rejections that say something is wrong (superseded samples and twists unused by pose differences
+        are not)."""
+        return (sum(n for r, n in self.rejected.items() if r != "superseded")
+                + sum(n for r, n in self.twist_rejected.items() if r not in ("unused", "superseded")))
 
 
 def _finite(*vals: float) -> bool:
