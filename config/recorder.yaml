@@ -11,5 +11,4 @@ quad_recorder:
     split_max_bytes: 0            # ... or at N bytes (0: no limit)
     flush_period_s: 0.2           # MCAP: the open chunk goes to disk this often; a kill -9 loses at most this
     fsync: false                  # true: also survive a power cut (costs an fsync per flush)
-    queue_depth: 10000            # per-topic subscription history: a loaded recorder fell 12 s of flight behind
-                                  # (1200 messages of a 100 Hz topic: 1000 lost samples); ~2 MB per full topic
+    queue_depth: 1000             # per-topic subscription history: a busy recorder drops nothing

@@ -228,8 +228,10 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         if kind == "repeated_stamp":
             # The echoed copy races the sim's next pose (lockstep publishes it ~2 ms after the
             # command): before it, the copy is a repeated stamp; after it, a stale one (2 of 2 clean-
-            # clone runs on 2 cores). Either way it must be rejected; the core tests pin each reason.
-            assert int(diag["rejected_repeated_stamp"]) + int(diag["rejected_stale_stamp"]) >= 2, diag
+            # clone runs on 2 cores); found in the queue together with the original, the original is
+            # superseded by it. Either way one of the two is rejected; the core tests pin each reason.
+            assert int(diag["rejected_repeated_stamp"]) + int(diag["rejected_stale_stamp"]) \
+                + int(diag["rejected_superseded"]) >= 2, diag
             continue
         # Best effort on localhost: nearly all arrive; a copy that overtakes its original makes the
         # original the repeated one - either way one of the two is rejected.
