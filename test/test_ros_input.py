@@ -46,8 +46,9 @@ def test_short_mission_against_the_driver_conventions(tmp_path, case):
     rejected = sum(int(v) for k, v in d.items() if k.startswith("rejected_"))
     waiting = int(d["waiting_poses_twists"].split("/")[0])
     assert poses == accepted + rejected + waiting, d          # every pose commanded or counted
-    # a clean server: every pose commanded but those a newer one of the same burst superseded in the queue
-    assert rejected == int(d["rejected_superseded"]) and accepted > 1000, d
+    # a clean server: every pose commanded but those a newer one of the same burst superseded in the
+    # queue, and those whose twist was (poses and twists are taken newest-first on their own topics)
+    assert rejected == int(d["rejected_superseded"]) + int(d["rejected_unpaired"]) and accepted > 1000, d
     # the offset was estimated and removed (stamp - clock: the offset less the 10-20 ms latency + poll)
     assert abs(float(d["stamp_offset_s"]) - offset_s) < 0.05, d
     if not twist:

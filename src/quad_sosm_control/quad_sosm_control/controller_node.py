@@ -180,7 +180,7 @@ class ControllerNode(Node):
             self.pub_cmd.publish(m)
             if t_in is not None:
                 self._proc_us.append((time.perf_counter() - t_in) * 1e6)
-                self._latencies.append(self._now() - cmd.stamp_s)
+                self._latencies.append(self._now() - self.core.input.stamps.local_s(cmd.stamp_s))   # stamp on this clock
             if cmd.output is not None and self.params.value.publish_internal_signals:
                 self._publish_signals(cmd)
         self._after()
