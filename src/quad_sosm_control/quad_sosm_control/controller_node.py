@@ -117,7 +117,8 @@ class ControllerNode(Node):
     @staticmethod
     def _queued(sub, first) -> list:
         """The message in hand and what the subscription's queue already holds behind it (a burst, or the
-        backlog of a process starved of CPU), oldest first, as (msg, info): newest wins."""
+        backlog of a process starved of CPU), oldest first, as (msg, info): newest wins. ``take_message`` is
+        what rclpy's executor itself calls to take a message (executors.py, _take_subscription)."""
         out = [first]
         with sub.handle:
             while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
