@@ -151,9 +151,14 @@ def test_stale_command_is_never_sent_and_disarm_sends_minimum_pulses_at_once():
     b.on_flight_state("ARMED", now)
     msgs = p.vehicle_msgs()
     assert [m.get_type() for m in msgs].count("COMMAND_LONG") == 1
-    assert b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.01, now)
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.06, now)      # 60 ms old: never sent
     assert b.counters.stale_dropped == 1
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.01, now)
+    # A stamp far in the future is refused as such (before, one 10 s ahead passed as fresh: age < 0).
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now + 10.0, now)
+    assert b.counters.stamp_offset_dropped == 1
+    assert not b.on_command(4.14, (0.0, 0.0, 0.0), now - 0.02, now)      # older than the one sent
+    assert b.counters.out_of_order_dropped == 1 and b.counters.stale_dropped == 1
     rc = [m for m in p.vehicle_msgs() if m.get_type() == "RC_CHANNELS_OVERRIDE"]
     assert len(rc) == 1 and 1100 <= rc[0].chan1_raw <= 2000
     b.on_flight_state("EMERGENCY", now)
@@ -162,6 +167,95 @@ def test_stale_command_is_never_sent_and_disarm_sends_minimum_pulses_at_once():
     assert rc and (rc[0].chan1_raw, rc[0].chan2_raw, rc[0].chan3_raw, rc[0].chan4_raw) == (1000,) * 4
     assert msgs.index(rc[0]) < [m.get_type() for m in msgs].index("COMMAND_LONG")   # pulses first
     assert not b.on_command(4.14, (0.0, 0.0, 0.0), now, now)                        # nothing while disarmed
+
+
+class NullEndpoint:
+    """Where the frames would go: counted (the rules are the subject here, not the link)."""
+
+    def __init__(self):
+        self.sent = []
+
+    def send(self, msg, now_s, drop_if_busy=False):
+        self.sent.append((now_s, msg))
+        return True
+
+
+def armed_bridge(**changes) -> Bridge:
+    b = Bridge(dataclasses.replace(BP, **changes), NullEndpoint())
+    b.on_flight_state("ARMED", 0.0)
+    return b
+
+
+@pytest.mark.parametrize("clock_offset_s", [3.0, -3.0, 0.0])
+def test_commands_stamped_on_a_mocap_pc_clock_3_s_off(clock_offset_s):
+    """The controller's commands carry the pose stamps: with vrpn_mocap's use_vrpn_timestamps, the
+    mocap PC's clock. 75 Hz commands, 2 ms after their pose on the local clock, stamps off by ±3 s.
+    Oracle: the schedule itself (which command was delayed, which was forged)."""
+    T, lat, timeout = 1 / 75, 0.002, BP.command_timeout_s
+    t0 = 1000.0
+
+    def stream(b, k0, n, extra_delay=None):
+        sent = []
+        for k in range(k0, k0 + n):
+            t_pose = t0 + k * T                       # on the local clock
+            now = t_pose + lat + (extra_delay.get(k, 0.0) if extra_delay else 0.0)
+            sent.append(b.on_command(4.14, (0.0, 0.0, 0.0), t_pose + clock_offset_s, now, now - t0))
+        return sent
+
+    # Without the estimate: a clock 3 s off refuses every command, by name, and nothing flies.
+    b = armed_bridge()
+    ok = stream(b, 0, 75)
+    if clock_offset_s:
+        assert not any(ok) and b.counters.stamp_offset_dropped == 75 and b.counters.sent == 0
+        assert "3.00 s " + ("ahead of" if clock_offset_s > 0 else "behind") in b.stamps.explain("command", "")
+    else:
+        assert all(ok)
+    # With it: every command is sent; a command that arrives 60 ms late is stale; one 30 ms late is not.
+    b = armed_bridge(estimate_stamp_offset=True)
+    ok = stream(b, 0, 300, extra_delay={100: 0.06, 200: 0.03})
+    assert [k for k, o in enumerate(ok) if not o] == [100]
+    assert b.counters.stale_dropped == 1 and b.counters.stamp_offset_dropped == 0
+    assert b.stamps.offset_s == pytest.approx(clock_offset_s - lat, abs=1e-9)
+    # One command stamped 0.4 s ahead of the stream (within max_stamp_offset_s): sent, and the real
+    # ones behind it are out of order, but only for command_timeout_s of receive time, then re-anchored.
+    t_pose = t0 + 300 * T
+    assert b.on_command(4.14, (0.0, 0.0, 0.0), t_pose + clock_offset_s + 0.4, t_pose + lat, t_pose + lat - t0)
+    ok = stream(b, 301, 20)
+    first = ok.index(True)
+    assert not any(ok[:first]) and all(ok[first:])
+    assert (first - 1) * T <= timeout < (first + 1) * T            # locked out for command_timeout_s at most
+    assert b.counters.reanchored == 1 and b.counters.out_of_order_dropped == first
+
+
+@pytest.mark.parametrize("clock_offset_s", [3.0, -3.0])
+def test_the_controllers_whole_command_stream_passes_the_bridge_with_a_mocap_clock_3_s_off(clock_offset_s):
+    """The controller core's own commands, poses stamped 3 s off: the control commands carry the pose
+    stamps, the failsafe commands of the watchdog (mocap stops) are stamped on the same time base
+    (FlightCore.command_stamp_s), so the bridge, estimating the offset, sends every one, in order."""
+    from test_mocap_input import core_params, fly_to_hover
+    from quad_sosm_control.flight_core import FlightCore
+    core = FlightCore(core_params(velocity_source="twist", estimate_stamp_offset=True))
+    b = armed_bridge(estimate_stamp_offset=True)
+    sent, cmds = [], []
+
+    def to_bridge(cmd, now):
+        if cmd is not None:
+            cmds.append(cmd)
+            sent.append(b.on_command(cmd.thrust_n, cmd.torque_flu, cmd.stamp_s, now + 0.002, now + 0.002))
+    orig = core.on_twist
+    core.on_twist = lambda tw, rx, now, old=False: (lambda c: (to_bridge(c, now), c)[1])(orig(tw, rx, now, old))
+    t, _ = fly_to_hover(core, offset_s=clock_offset_s)
+    assert len(cmds) > 100 and all(sent)
+    tick = t
+    while core.state.value != "DISARMED":          # the poses stop: level, descend, motors off
+        tick += core.params.watchdog_period_s
+        to_bridge(core.tick(tick, tick), tick)
+    sources = {c.source for c in cmds}
+    assert {"failsafe_level", "failsafe_descend", "off"} <= sources
+    assert all(sent), [(c.source, c.stamp_s) for c, ok in zip(cmds, sent) if not ok][:5]
+    stamps = [c.stamp_s for c in cmds]
+    assert all(a < b_ for a, b_ in zip(stamps, stamps[1:]))
+    assert b.counters.stamp_offset_dropped == b.counters.out_of_order_dropped == b.counters.stale_dropped == 0
 
 
 def test_arm_is_retried_until_acknowledged():

@@ -28,7 +28,11 @@ from quad_sosm_control.supervisor import FlightState
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 ZERO = (0.0, 0.0, 0.0)
 DT = 1 / 75
-P = ctrl_params()
+# The synthetic flights put the vehicle at hand-picked positions sample after sample (0.5 m apart, where a
+# threshold is crossed): the input's jump and speed limits (their own tests in test_mocap_input) would
+# reject them as implausible, so they are opened wide here.
+P0 = ctrl_params()
+P = dc.replace(P0, input=dc.replace(P0.input, max_jump_m=100.0, max_speed_mps=340.0))
 S = P.safety                       # arena x, y in [-2, 2], z in [-0.3, 2.5]; margins 0.3 and 0.6
 
 
@@ -54,8 +58,8 @@ class Synth:
     def sample(self, pos, q=LEVEL, vel=ZERO, omega=ZERO):
         self.t += DT
         c = self.core
-        c.on_pose(PoseIn(self.t, "world", tuple(pos), q), self.t)
-        self.cmd = c.on_twist(TwistIn(self.t, "world", tuple(vel), tuple(omega)), self.t)
+        c.on_pose(PoseIn(self.t, "world", tuple(pos), q), self.t, self.t)
+        self.cmd = c.on_twist(TwistIn(self.t, "world", tuple(vel), tuple(omega)), self.t, self.t)
         return self.cmd
 
     def reasons(self):
@@ -511,7 +515,7 @@ def test_the_papers_loop_flown_on_purpose_is_not_tripped():
     ideal actuators, the paper's gains, arena 12 m high): 4 flips at 5 Hz (31 rad/s, upside down),
     recovered, never EMERGENCY. The same samples fed to a detector without the suspension trip it within
     0.2 s of the loop's start: the test can fail."""
-    sp = sim_params(rate_hz=1000.0, latency_s=0.0, jitter_s=0.0)
+    sp = sim_params(rate_hz=1000.0, latency_s=0.0, jitter_s=0.0, driver_poll_hz=1000.0)   # no driver between: every sample
     sp = dc.replace(sp, motors=dc.replace(sp.motors, model="ideal"))
     cp = config.load_controller(CTRL_FILES + [CONFIG / "paper_gains_1khz.yaml"])
     cp = dc.replace(cp, safety=dc.replace(cp.safety, acrobatics=True, arena_max_enu_m=(2.0, 2.0, 12.0)),
@@ -550,3 +554,10 @@ def test_the_mission_client_waits_for_the_vehicle_link_then_for_the_stage_to_ack
     assert m.step(0.2, "ARMED", ZERO, True, link_ok=True, stage_armed=False) == []
     assert [a.kind for a in m.step(0.3, "ARMED", ZERO, True, link_ok=True, stage_armed=True)] == ["takeoff"]
     assert m.failed is None
+
+
+def test_the_input_cannot_hide_a_tumble_from_the_crash_detector():
+    """A plausibility limit below a tumbling vehicle's rates would reject exactly the samples the crash
+    detector needs (found when the input's limit was 35 rad/s: the 1 N·m flip went unseen for 0.4 s)."""
+    with pytest.raises(ConfigError, match="input.max_angular_rate_rps .*crash unseen"):
+        dc.replace(P, input=dc.replace(P.input, max_angular_rate_rps=2.0 * S.crash_rate_max_rps))

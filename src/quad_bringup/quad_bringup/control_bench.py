@@ -50,28 +50,28 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class BenchParams(Validated):
-    seeds: tuple[float, ...] = param("motion-capture noise seeds")
-    settle_s: float = param("hover before each scenario", "s", lo=0.0)
-    hold_command_timeout_s: float = param("the vehicle holds the last command this long", "s", lo=0.0, lo_open=True)
-    start_enu_m: Vec3 = param("start point", "m")
-    step_m: Vec3 = param("step", "m")
-    step_duration_s: float = param("step scenario length", "s", lo=0.0, lo_open=True)
-    circle_radius_m: float = param("circle radius", "m", lo=0.0, lo_open=True)
-    circle_periods: float = param("periods flown (the first is the ramp-in)", "", lo=2.0)
-    helix_freq_hz: float = param("helix frequency", "Hz", lo=0.0, lo_open=True)
-    helix_climb_mps: float = param("helix climb rate", "m/s")
-    figure_eight_radius_m: float = param("figure-eight half width", "m", lo=0.0, lo_open=True)
-    figure_eight_freq_hz: float = param("figure-eight frequency", "Hz", lo=0.0, lo_open=True)
-    loop_start_height_m: float = param("loop scenario start height", "m", lo=1.0)
-    loop_recover_height_m: float = param("loop scenario recovery height", "m", lo=0.5)
-    loop_after_s: float = param("flown after the loops", "s", lo=0.0)
+    seeds: tuple[float, ...] = param("motion-capture noise seeds", lo=0, hi=2147483647)
+    settle_s: float = param("hover before each scenario", "s", lo=0.0, hi=3600.0)
+    hold_command_timeout_s: float = param("the vehicle holds the last command this long", "s", lo=0.0, lo_open=True, hi=3600.0)
+    start_enu_m: Vec3 = param("start point", "m", lo=-1000.0, hi=1000.0)
+    step_m: Vec3 = param("step", "m", lo=-1000.0, hi=1000.0)
+    step_duration_s: float = param("step scenario length", "s", lo=0.0, lo_open=True, hi=3600.0)
+    circle_radius_m: float = param("circle radius", "m", lo=0.0, lo_open=True, hi=1000.0)
+    circle_periods: float = param("periods flown (the first is the ramp-in)", "", lo=2.0, hi=1000.0)
+    helix_freq_hz: float = param("helix frequency", "Hz", lo=0.0, lo_open=True, hi=10000.0)
+    helix_climb_mps: float = param("helix climb rate", "m/s", lo=-340.0, hi=340.0)
+    figure_eight_radius_m: float = param("figure-eight half width", "m", lo=0.0, lo_open=True, hi=1000.0)
+    figure_eight_freq_hz: float = param("figure-eight frequency", "Hz", lo=0.0, lo_open=True, hi=10000.0)
+    loop_start_height_m: float = param("loop scenario start height", "m", lo=1.0, hi=1000.0)
+    loop_recover_height_m: float = param("loop scenario recovery height", "m", lo=0.5, hi=1000.0)
+    loop_after_s: float = param("flown after the loops", "s", lo=0.0, hi=3600.0)
     robust_mass_factor: float = param("mass factor of the robustness case", "", lo=0.5, hi=3.0)
     robust_inertia_factor: float = param("inertia factor of the robustness case", "", lo=0.5, hi=3.0)
-    robust_gust_n: Vec3 = param("gust force, world ENU", "N")
-    robust_gust_duration_s: float = param("gust length", "s", lo=0.0)
-    robust_dropout_s: float = param("motion-capture outage length", "s", lo=0.0)
+    robust_gust_n: Vec3 = param("gust force, world ENU", "N", lo=-1000.0, hi=1000.0)
+    robust_gust_duration_s: float = param("gust length", "s", lo=0.0, hi=3600.0)
+    robust_dropout_s: float = param("motion-capture outage length", "s", lo=0.0, hi=3600.0)
     robust_dropout_probability: float = param("random dropouts during the robustness cases", "", lo=0.0, hi=0.5)
-    crash_error_m: float = param("error counted as a crash", "m", lo=0.0, lo_open=True)
+    crash_error_m: float = param("error counted as a crash", "m", lo=0.0, lo_open=True, hi=1000.0)
 
 
 @dataclass
@@ -184,7 +184,10 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
                 Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
             dt = 0.0 if last_stamp is None else smp.stamp_s - last_stamp
             last_stamp = smp.stamp_s
-            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, smp.omega), tgt, dt)
+            # The controllers take body rates; vrpn_mocap (and the sim impersonating it) gives them in the
+            # world frame: converted here as the controller node's input layer does (mocap_input.py).
+            omega_flu = qt.rotate(qt.conj(smp.q_wb), smp.omega) if w.mocap.twist_angular_frame == "world" else smp.omega
+            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega_flu), tgt, dt)
             if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
                 crashed, why = True, "non-finite command"
                 break

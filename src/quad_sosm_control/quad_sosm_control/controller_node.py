@@ -1,8 +1,9 @@
 """ROS 2 controller node: motion capture in, body wrench out. The only file here touching rclpy.
 
 Topics (REP 103: world ENU, body FLU, SI):
-  in   /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, depth 1, frame world)
-  in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; unused with pose_difference)
+  in   /vrpn_mocap/<rigid_body>/pose   geometry_msgs/PoseStamped   (BEST_EFFORT, KEEP_LAST 5, frame world:
+                                                                    vrpn_mocap's SensorDataQoS)
+  in   /vrpn_mocap/<rigid_body>/twist  geometry_msgs/TwistStamped  (same; not subscribed with pose_difference)
   in   command_pose         geometry_msgs/PoseStamped             position setpoint (REP 147)
   in   command_trajectory   trajectory_msgs/MultiDOFJointTrajectory timed points (REP 147)
   in   vehicle_state        std_msgs/String (latched)  the bridge's view of the vehicle (JSON,
@@ -14,6 +15,8 @@ Topics (REP 103: world ENU, body FLU, SI):
                             "t=<s> <STATE>/<FAILSAFE> -> <STATE>/<FAILSAFE>: <reason>"
   out  ~/requests           std_msgs/String (latched, depth 100)  every request applied, as JSON
                             (request_log.py): what a bag needs to replay the flight through the core
+  out  ~/input_log          std_msgs/String (latched, depth 100)  the order and receive times of the poses,
+                            twists and watchdog ticks handled, in batches (input_log.py): the replay is exact
   out  ~/s_q ~/sigma ~/tau_a ~/tau_p   geometry_msgs/Vector3Stamped  (paper body frame A = FRD)
   out  ~/attitude_error     geometry_msgs/QuaternionStamped  q_e = (q0e, q_e) (paper frames)
   out  ~/reference          geometry_msgs/PoseStamped        active position reference (ENU)
@@ -38,7 +41,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    run_node, set_stamp, stamp_to_s)
+from quad_common.stamps import stamp_to_ns
 
+from . import input_log
 from .flight_core import Command, ControllerParams, FlightCore
 from .mocap_input import PoseIn, TwistIn
 from .request_log import Request
@@ -61,10 +66,14 @@ class ControllerNode(Node):
         self._poses_window = 0
         self._window_t0 = time.monotonic()
         self._stamps: dict[float, object] = {}    # float stamp -> the exact header stamp it came from
+        self.input_log = input_log.InputLog()
         base = f"/vrpn_mocap/{p.rigid_body}"
-        self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
-        if p.input.velocity_source == "twist":
-            self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
+        # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
+        # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._sub_pose = self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
+        if p.input.velocity_source in ("twist", "auto"):
+            self._sub_twist = self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
         self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
         self.create_subscription(String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)
@@ -74,6 +83,7 @@ class ControllerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
         self.pub_requests = self.create_publisher(String, "~/requests", latched_qos(100))
+        self.pub_input_log = self.create_publisher(String, "~/input_log", latched_qos(100))
         if p.publish_internal_signals:
             self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
             self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
@@ -94,19 +104,56 @@ class ControllerNode(Node):
                                f"K_d {p.gains.kd_diag}, alpha {p.gains.alpha}")
 
     # --- helpers ----------------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
+
+    def _rx_ns(self) -> int:
+        return self._now_ns() if self._sim_time else time.monotonic_ns()
+
+    def _received(self, info) -> tuple[int, int]:
+        """(rx_ns, now_ns) of a message: when DDS received it, on the receive clock and on the ROS clock
+        (the rmw's received_timestamp, system clock, less the time it then waited in this node's queue).
+        In simulated time the clock stands still while a lockstep sim waits: now."""
+        now = self._now_ns()
+        if self._sim_time:
+            return now, now
+        recv = info.get("received_timestamp") if info else None
+        waited = max(0, time.time_ns() - recv) if recv else 0
+        return time.monotonic_ns() - waited, now - waited
+
+    @staticmethod
+    def _queued(sub, first) -> list:
+        """The message in hand and what the subscription's queue already holds behind it (a burst, or the
+        backlog of a process starved of CPU), oldest first, as (msg, info): newest wins. ``take_message`` is
+        what rclpy's executor itself calls to take a message (executors.py, _take_subscription)."""
+        out = [first]
+        with sub.handle:
+            while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                out.append(m)
+        return out
+
+    def _rx(self) -> float:
+        return self._rx_ns() * 1e-9
+
+    def _log_input(self, kind: str, stamp_ns: int, rx_ns: int, now_ns: int, superseded: bool = False) -> None:
+        if self.input_log.add(kind, stamp_ns, rx_ns, now_ns, int(superseded)):
+            self.pub_input_log.publish(String(data=self.input_log.take()))
 
     def _remember(self, t_s: float, stamp) -> None:
         self._stamps[t_s] = stamp
         if len(self._stamps) > 16:
             del self._stamps[next(iter(self._stamps))]
 
-    def _log_request(self, now_s: float, name: str, ok: bool, message: str, msg_stamp=None) -> None:
+    def _log_request(self, now_s: float, name: str, ok: bool, message: str, msg_stamp=None,
+                     rx_ns: int | None = None) -> None:
         last = self.core.input.last
         self.pub_requests.publish(String(data=Request(
             now_s, None if last is None else last.stamp_s, name, ok, message,
-            None if msg_stamp is None else msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec).to_json()))
+            None if msg_stamp is None else msg_stamp.sec * 1_000_000_000 + msg_stamp.nanosec,
+            self.input_log.count, rx_ns).to_json()))
 
     def _on_params(self, p: ControllerParams) -> None:
         self.core.set_params(p)          # atomic between two steps: callbacks are serialised
@@ -144,7 +191,7 @@ class ControllerNode(Node):
             self.pub_cmd.publish(m)
             if t_in is not None:
                 self._proc_us.append((time.perf_counter() - t_in) * 1e6)
-                self._latencies.append(self._now() - cmd.stamp_s)
+                self._latencies.append(self._now() - self.core.input.stamps.local_s(cmd.stamp_s))   # stamp on this clock
             if cmd.output is not None and self.params.value.publish_internal_signals:
                 self._publish_signals(cmd)
         self._after()
@@ -173,29 +220,49 @@ class ControllerNode(Node):
             self.pub_ref.publish(r)
 
     # --- callbacks --------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped) -> None:
-        t_in = time.perf_counter()
-        self._poses_window += 1
-        p, o = msg.pose.position, msg.pose.orientation
-        pose = PoseIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
-        self._remember(pose.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_pose(pose, self._now()), t_in)
+    def _on_pose(self, msg: PoseStamped, info) -> None:
+        batch = self._queued(self._sub_pose, (msg, info))
+        for k, (m, inf) in enumerate(batch):
+            t_in = time.perf_counter()
+            self._poses_window += 1
+            p, o = m.pose.position, m.pose.orientation
+            pose = PoseIn(stamp_to_s(m.header.stamp), m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
+            self._remember(pose.stamp_s, m.header.stamp)
+            rx, now = self._received(inf)
+            old = k < len(batch) - 1
+            self._log_input(input_log.POSE, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, old), t_in)
 
-    def _on_twist(self, msg: TwistStamped) -> None:
-        t_in = time.perf_counter()
-        v, w = msg.twist.linear, msg.twist.angular
-        tw = TwistIn(stamp_to_s(msg.header.stamp), msg.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
-        self._remember(tw.stamp_s, msg.header.stamp)
-        self._publish(self.core.on_twist(tw, self._now()), t_in)
+    def _on_twist(self, msg: TwistStamped, info) -> None:
+        batch = self._queued(self._sub_twist, (msg, info))
+        for k, (m, inf) in enumerate(batch):
+            t_in = time.perf_counter()
+            v, w = m.twist.linear, m.twist.angular
+            tw = TwistIn(stamp_to_s(m.header.stamp), m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
+            self._remember(tw.stamp_s, m.header.stamp)
+            rx, now = self._received(inf)
+            old = k < len(batch) - 1
+            self._log_input(input_log.TWIST, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9, old), t_in)
 
     def _on_watchdog(self) -> None:
-        self._publish(self.core.tick(self._now()))
+        rx, now = self._rx_ns(), self._now_ns()
+        sup = self.core.supervisor
+        n = len(sup.transitions)
+        cmd = self.core.tick(rx * 1e-9, now * 1e-9)
+        if cmd is not None or len(sup.transitions) != n:     # a tick that changed nothing need not be replayed
+            self._log_input(input_log.TICK, 0, rx, now)
+        if self.input_log.due(rx):
+            self.pub_input_log.publish(String(data=self.input_log.take()))
+        self._publish(cmd)
 
     def _trigger(self, name, fn):
+        with_rx = name in ("arm", "takeoff")     # the requests that judge the mocap age
+
         def cb(request, response):
-            now = self._now()
-            response.success, response.message = fn(now)
-            self._log_request(now, name, response.success, response.message)
+            now, rx = self._now(), self._rx_ns()
+            response.success, response.message = fn(now, rx * 1e-9) if with_rx else fn(now)
+            self._log_request(now, name, response.success, response.message, rx_ns=rx)
             if response.success:
                 self.get_logger().info(f"{name}: accepted: {response.message}")
             else:
@@ -205,9 +272,9 @@ class ControllerNode(Node):
         return cb
 
     def _on_estop(self, request, response):
-        now = self._now()
-        (response.success, response.message), cmd = self.core.emergency_stop(now)
-        self._log_request(now, "emergency_stop", response.success, response.message)
+        now, rx = self._now(), self._rx_ns()
+        (response.success, response.message), cmd = self.core.emergency_stop(now, rx * 1e-9)
+        self._log_request(now, "emergency_stop", response.success, response.message, rx_ns=rx)
         self._publish(cmd)      # motors off now, not at the next pose
         self.get_logger().error("emergency_stop: motors off")
         return response
@@ -219,10 +286,10 @@ class ControllerNode(Node):
             self._rejected_vehicle_states += 1
             self.get_logger().warning(f"vehicle_state rejected: {e}")
             return
-        self._publish(self.core.on_vehicle_state(vs, self._now()))
+        self._publish(self.core.on_vehicle_state(vs, self._now(), self._rx()))
 
     def _on_preflight(self, request, response):
-        rows = self.core.preflight(self._now(), takeoff=True)
+        rows = self.core.preflight(self._now(), takeoff=True, rx_s=self._rx())
         response.success = all(c.ok for c in rows if c.name in ARM_CHECKS)     # arming would be accepted
         response.message = json.dumps([{"name": c.name, "ok": c.ok, "detail": c.detail} for c in rows])
         return response
@@ -253,7 +320,7 @@ class ControllerNode(Node):
 
         def pct(a, q):
             return a[min(len(a) - 1, int(q * len(a)))] if a else math.nan
-        age = c.mocap_age_s(self._now())
+        age = c.mocap_age_s(self._rx())
         level = DiagnosticStatus.OK
         msg = f"{c.state.value}, failsafe {c.supervisor.failsafe.value}"
         if c.supervisor.failsafe.value != "NONE" or c.state.value == "EMERGENCY":
@@ -274,8 +341,15 @@ class ControllerNode(Node):
         if v is not None:
             kv.update(vehicle_state_age_s=f"{self._now() - v.stamp_s:.3f}", stage_armed=str(v.stage_armed),
                       stage_state=str(v.stage_state), vehicle_killed=str(v.killed), battery_v=str(v.battery_v))
-        for r, n in c.input.counters.rejected.items():
+        ic = c.input.counters
+        kv.update({"velocity_source": c.input.source, "twists": str(ic.twists), "paired_twists": str(ic.paired_twists),
+                   "waiting_poses_twists": "%d/%d" % c.input.waiting, "reanchored": str(ic.reanchored),
+                   "stamp_offset_s": f"{c.input.offset_s:.6f}",
+                   "last_stamp_minus_clock_s": "nan" if c.input.last_offset_s is None else f"{c.input.last_offset_s:.6f}"})
+        for r, n in ic.rejected.items():
             kv[f"rejected_{r}"] = str(n)
+        for r, n in ic.twist_rejected.items():
+            kv[f"twist_rejected_{r}"] = str(n)
         if c.supervisor.transitions:
             t = c.supervisor.transitions[-1]
             kv["last_transition"] = f"{t.old} -> {t.new}: {t.reason}"
@@ -284,7 +358,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(ControllerNode, "sosm_controller", args)
+    return run_node(ControllerNode, "sosm_controller", args, params_cls=ControllerParams)
 
 
 if __name__ == "__main__":

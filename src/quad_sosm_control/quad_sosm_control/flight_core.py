@@ -1,10 +1,19 @@
 """Everything the controller node does, without ROS: mocap input -> supervisor and safety layer -> reference ->
 SOSM (paper frames) -> limited body wrench (FLU). The node only converts messages and publishes.
 
-Time: ``now_s`` and stamps are on the node's clock (ROS time, or /clock in simulation).
-The controller computes once per accepted pose (event-driven), with the measured sample interval;
-``tick`` is the watchdog, called from a timer, which produces the failsafe commands when the
-poses stop.
+Time: ``now_s`` is the node's ROS clock (/clock in simulation): transitions, request times and
+setpoint start times are on it. ``rx_s`` is the receive clock (monotonic: the steady clock on a real
+flight, the ROS clock with use_sim_time): the mocap age, and so every failsafe stage and arming check,
+is measured on it, from the moment the last accepted sample was received, whatever its stamp says
+(mocap_input.py). References are evaluated at each sample's stamp brought onto the local clock
+(``MocapState.t_s``). The controller computes once per accepted pose (event-driven), with the
+measured sample interval; ``tick`` is the watchdog, called from a timer, which produces the failsafe
+commands when the poses stop.
+
+Command stamps are on the motion-capture stamps' time base: a command computed from a pose carries its
+stamp; a command made without one (watchdog, emergency stop) carries the last accepted pose's stamp
+plus the receive-clock time since it was received (``command_stamp_s``). So the command stream stays in
+order on one clock even when the stamps are the mocap PC's clock 3 s off (the bridge checks both).
 """
 from __future__ import annotations
 
@@ -66,6 +75,12 @@ class ControllerParams(Validated):
         if self.mode == "tracking" and s.crash_tilt_max_rad <= self.tracking.tilt_max_rad:
             fail("safety.crash_tilt_max_rad", s.crash_tilt_max_rad,
                  f"must exceed the tilt tracking mode may command, tracking.tilt_max_rad = {self.tracking.tilt_max_rad}")
+        # The input must not reject as implausible what the crash detector has to see: a tumbling vehicle
+        # passes its rate limit within tens of ms and goes on spinning up (a 1 N·m flip: 45 rad/s in 0.15 s).
+        if self.input.max_angular_rate_rps < 3.0 * s.crash_rate_max_rps:
+            fail("input.max_angular_rate_rps", self.input.max_angular_rate_rps, f"must be at least 3 x "
+                 f"safety.crash_rate_max_rps = {3.0 * s.crash_rate_max_rps:g} rad/s: samples of a vehicle "
+                 f"tumbling past the crash limit would be rejected as implausible, and the crash unseen")
         if self.trajectory.type == "paper_loop" and not s.acrobatics:
             fail("trajectory.type", "paper_loop", "commands flips: needs safety.acrobatics true (the crash "
                  "detector's tilt and rate limits are suspended while it commands the attitude)")
@@ -108,7 +123,7 @@ def builtin_extent(p: TrajectoryParams, start_enu: Vec3) -> tuple[Vec3, Vec3] | 
 class Command:
     """What the node publishes on command_wrench (body FLU)."""
 
-    stamp_s: float           # stamp of the pose it was computed from; ``now`` for watchdog commands
+    stamp_s: float           # stamp of the pose it was computed from; FlightCore.command_stamp_s without one
     thrust_n: float          # force.z [N]
     torque_flu: Vec3         # [N·m]
     source: str              # control | idle | failsafe_level | failsafe_descend | off
@@ -164,9 +179,19 @@ class FlightCore:
     def state(self) -> FlightState:
         return self.supervisor.state
 
-    def mocap_age_s(self, now_s: float) -> float:
+    def mocap_age_s(self, rx_s: float) -> float:
+        """Receive-clock time since the last accepted sample was received."""
         last = self.input.last
-        return math.inf if last is None else max(0.0, now_s - last.stamp_s)
+        return math.inf if last is None else rx_s - last.rx_s
+
+    def _mocap_refusal(self, ok_why: tuple[bool, str], rx_s: float) -> tuple[bool, str]:
+        """A refusal for stale mocap says why the input accepts nothing, when it can tell."""
+        ok, why = ok_why
+        if not ok and self.mocap_age_s(rx_s) > self.params.supervisor.arm_mocap_max_age_s:
+            detail = self.input.explain()
+            if detail is not None:
+                return False, f"{why}: {detail}"
+        return ok, why
 
     def _last_z(self) -> float | None:
         last = self.input.last
@@ -183,32 +208,35 @@ class FlightCore:
         return self._source_name
 
     # --- requests ---------------------------------------------------------------------------
-    def preflight(self, now_s: float, takeoff: bool = False) -> list[Check]:
-        """Every arming interlock (and with ``takeoff`` the take-off ones) as (name, ok, detail) rows."""
+    def preflight(self, now_s: float, takeoff: bool = False, rx_s: float | None = None) -> list[Check]:
+        """Every arming interlock (and with ``takeoff`` the take-off ones) as (name, ok, detail) rows; the
+        mocap age on the receive clock ``rx_s`` (default ``now_s``)."""
         p, last = self.params, self.input.last
         sup = p.supervisor
         return interlocks(p.safety, sup.ground_height_m, sup.landed_height_m, sup.arm_mocap_max_age_s, now_s,
                           None if last is None else last.pos_enu, None if last is None else last.q_enu_flu,
-                          self.mocap_age_s(now_s), self.vehicle, takeoff)
+                          self.mocap_age_s(now_s if rx_s is None else rx_s), self.vehicle, takeoff)
 
-    def arm(self, now_s: float) -> tuple[bool, str]:
-        res = self.supervisor.request_arm(now_s, self.preflight(now_s))
+    def arm(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
+        rx = now_s if rx_s is None else rx_s
+        res = self._mocap_refusal(self.supervisor.request_arm(now_s, self.preflight(now_s, rx_s=rx)), rx)
         if res[0]:
             self.crash.reset()
         return res
 
-    def disarm(self, now_s: float) -> tuple[bool, str]:
+    def disarm(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
         return self.supervisor.request_disarm(now_s)
 
-    def takeoff(self, now_s: float) -> tuple[bool, str]:
-        ok, why = self.supervisor.request_takeoff(now_s, self.preflight(now_s, takeoff=True))
+    def takeoff(self, now_s: float, rx_s: float | None = None) -> tuple[bool, str]:
+        rx = now_s if rx_s is None else rx_s
+        ok, why = self._mocap_refusal(self.supervisor.request_takeoff(now_s, self.preflight(now_s, True, rx)), rx)
         if ok:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
-            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
+            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.t_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
-            self._takeoff_from, self._takeoff_rise_m = (self.input.last.stamp_s, z), 0.0
+            self._takeoff_from, self._takeoff_rise_m = (self.input.last.t_s, z), 0.0
             g = self.params.gains
             self.hover_thrust_n = g.mass_kg * g.gravity_mps2
         return ok, why
@@ -223,11 +251,19 @@ class FlightCore:
         p = self.params.supervisor
         x, y, z = st.pos_enu
         self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m), p.landing_speed_mps),
-                    st.stamp_s)
+                    st.t_s)
 
-    def emergency_stop(self, now_s: float) -> tuple[tuple[bool, str], Command]:
+    def command_stamp_s(self, rx_s: float, now_s: float) -> float:
+        """The stamp of a command made at receive time ``rx_s`` without a pose: the last accepted pose's
+        stamp plus the receive-clock time since it (before any pose: the ROS clock plus the offset)."""
+        last = self.input.last
+        if last is None:
+            return now_s + self.input.offset_s
+        return last.stamp_s + max(0.0, rx_s - last.rx_s)
+
+    def emergency_stop(self, now_s: float, rx_s: float | None = None) -> tuple[tuple[bool, str], Command]:
         res = self.supervisor.emergency_stop(now_s)
-        return res, self._zero(now_s, "off")
+        return res, self._zero(self.command_stamp_s(now_s if rx_s is None else rx_s, now_s), "off")
 
     def set_pose_setpoint(self, pos_enu: Vec3, now_s: float) -> tuple[bool, str]:
         if self.state is not FlightState.FLYING:
@@ -294,15 +330,19 @@ class FlightCore:
         return True, f"started {src.name}"
 
     # --- inputs -----------------------------------------------------------------------------
-    def on_pose(self, pose: PoseIn, now_s: float) -> Command | None:
-        st = self.input.on_pose(pose)
+    def on_pose(self, pose: PoseIn, rx_s: float, now_s: float, superseded: bool = False) -> Command | None:
+        """A pose received at ``rx_s`` (receive clock) when the ROS clock read ``now_s`` (``superseded``: a
+        newer one was already in the queue)."""
+        self.input.source_latched = self.state is not FlightState.DISARMED   # auto: decided while disarmed
+        st = self.input.on_pose(pose, rx_s, now_s, superseded)
         return None if st is None else self._on_state(st, now_s)
 
-    def on_twist(self, twist: TwistIn, now_s: float) -> Command | None:
-        st = self.input.on_twist(twist)
+    def on_twist(self, twist: TwistIn, rx_s: float, now_s: float, superseded: bool = False) -> Command | None:
+        self.input.source_latched = self.state is not FlightState.DISARMED
+        st = self.input.on_twist(twist, rx_s, now_s, superseded)
         return None if st is None else self._on_state(st, now_s)
 
-    def on_vehicle_state(self, vs: VehicleState, now_s: float) -> Command | None:
+    def on_vehicle_state(self, vs: VehicleState, now_s: float, rx_s: float | None = None) -> Command | None:
         """The bridge's view of the vehicle: kept for the interlocks; a new kill, or a stage that
         reports disarmed while airborne, makes the controller agree (EMERGENCY, motors off)."""
         self.vehicle = vs
@@ -317,28 +357,31 @@ class FlightCore:
             sup.safety_stop(now_s, f"the vehicle's stage reports disarmed (stage state {vs.stage_state})")
         else:
             return None
-        return self._zero(now_s, "off")
+        return self._zero(self.command_stamp_s(now_s if rx_s is None else rx_s, now_s), "off")
 
-    def tick(self, now_s: float) -> Command | None:
-        """Watchdog: the failsafe command to publish now, or None while poses flow."""
+    def tick(self, rx_s: float, now_s: float | None = None) -> Command | None:
+        """Watchdog at receive time ``rx_s`` (ROS clock ``now_s``, transitions are logged on it): the
+        failsafe command to publish now (stamped ``command_stamp_s``), or None while poses flow."""
+        now_s = rx_s if now_s is None else now_s
         before = self.state
-        fs = self.supervisor.watchdog(now_s, self.mocap_age_s(now_s), self._last_z())
+        fs = self.supervisor.watchdog(now_s, self.mocap_age_s(rx_s), self._last_z())
+        stamp = self.command_stamp_s(rx_s, now_s)
         if fs is Failsafe.LEVEL_HOLD:
             g = self.params.gains
-            return self._emit(now_s, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
+            return self._emit(stamp, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
         if fs is Failsafe.DESCEND:
             g = self.params.gains
-            return self._emit(now_s, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
+            return self._emit(stamp, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
                               ZERO, "failsafe_descend")
         if before is not self.state:      # disarmed by the watchdog: say so to the motors at once
-            return self._zero(now_s, "off")
+            return self._zero(stamp, "off")
         return None
 
     # --- the loop ---------------------------------------------------------------------------
     def _on_state(self, st: MocapState, now_s: float) -> Command:
         sup = self.supervisor
         fs_before = sup.failsafe
-        sup.watchdog(now_s, self.mocap_age_s(now_s), st.pos_enu[2])
+        sup.watchdog(now_s, self.mocap_age_s(st.rx_s), st.pos_enu[2])
         if fs_before is not Failsafe.NONE and sup.failsafe is Failsafe.NONE and sup.state in AIRBORNE:
             # Back from a failsafe (it lasted less than motors_off_after_s): fly on toward the active
             # reference (a take-off keeps climbing to its height, a waypoint stays the target), with
@@ -346,13 +389,13 @@ class FlightCore:
             # mocap stall during take-off into a vehicle that declared FLYING at 0.25 m (HIL test).
             self._reset_law()
         if sup.state is FlightState.ARMED or sup.state in AIRBORNE:
-            sp = self._source.at(st.stamp_s - self._source_t0) if sup.state in AIRBORNE else None
+            sp = self._source.at(st.t_s - self._source_t0) if sup.state in AIRBORNE else None
             why = self.crash.update(st.stamp_s, st.vel_enu, st.q_enu_flu, st.omega_flu,
                                     sp is not None and not sp.position_control)
             if why is None and sup.state in AIRBORNE:
                 why = self._fence_and_takeoff(st)
             if why is not None:
-                sup.safety_stop(st.stamp_s, why)
+                sup.safety_stop(now_s, why)
         if sup.state not in AIRBORNE:
             return self._zero(st.stamp_s, "idle" if sup.state is FlightState.ARMED else "off")
 
@@ -360,13 +403,13 @@ class FlightCore:
         if dt > self.params.input.max_sample_gap_s:
             self._reset_law()
             dt = 0.0
-        sp = self._source.at(st.stamp_s - self._source_t0)
+        sp = self._source.at(st.t_s - self._source_t0)
         if sup.state is FlightState.TAKING_OFF and sp.done:
             tol = self.params.supervisor.takeoff_tolerance_m
             if abs(st.pos_enu[2] - sp.pos_enu[2]) < tol:
-                sup.takeoff_complete(st.stamp_s)
+                sup.takeoff_complete(now_s)
                 src = make_builtin(self.params.trajectory, st.pos_enu)
-                self._start(src if src is not None else Hold(sp.pos_enu), st.stamp_s)
+                self._start(src if src is not None else Hold(sp.pos_enu), st.t_s)
                 sp = self._source.at(0.0)
         elif sup.state is FlightState.LANDING:
             p = self.params.supervisor
@@ -379,7 +422,7 @@ class FlightCore:
                 (self._last_thrust_n < self.params.safety.touchdown_thrust_fraction * self.hover_thrust_n
                  and st.pos_enu[2] - sp.pos_enu[2] > p.landed_height_m)
                 or (sp.done and st.pos_enu[2] - p.ground_height_m < p.landed_height_m))
-            if sup.update_landing(st.stamp_s, touchdown):
+            if sup.update_landing(st.t_s, touchdown):
                 return self._zero(st.stamp_s, "off")
         self.last_setpoint = sp
 
@@ -399,7 +442,7 @@ class FlightCore:
             thrust, torque = out.thrust_n, frames.vec_flu_from_a(out.torque_a)
         if not (math.isfinite(thrust) and all(math.isfinite(v) for v in torque)):
             self.non_finite_outputs += 1
-            sup.emergency_stop(st.stamp_s, "non-finite command computed")
+            sup.emergency_stop(now_s, "non-finite command computed")
             return self._zero(st.stamp_s, "off")
         cmd = self._emit(st.stamp_s, thrust, torque, "control", out, sp.pos_enu)
         if sup.state is FlightState.FLYING:      # the hover thrust the touchdown rule compares with
@@ -415,23 +458,23 @@ class FlightCore:
         if stage == FENCE_OFF:
             return f"fence: {where}: motors off"
         if stage == FENCE_LAND and sup.state in (FlightState.TAKING_OFF, FlightState.FLYING):
-            sup.fence_land(st.stamp_s, f"fence: {where}: landing")
+            sup.fence_land(st.t_s, f"fence: {where}: landing")
             self._start_landing(st)
         elif stage == FENCE_SOFT and self._fence_armed and sup.state in (FlightState.TAKING_OFF, FlightState.FLYING):
             hold = self.fence.clamp(st.pos_enu)
             self._fence_armed = False
-            sup.fence_hold(st.stamp_s, f"fence: {where}: holding at the boundary "
+            sup.fence_hold(st.t_s, f"fence: {where}: holding at the boundary "
                            f"({hold[0]:.2f}, {hold[1]:.2f}, {hold[2]:.2f})")
-            self._start(Hold(hold), st.stamp_s)
+            self._start(Hold(hold), st.t_s)
         elif not self._fence_armed and self.fence.depth_inside(st.pos_enu) >= p.fence_rearm_m:
             self._fence_armed = True
         if sup.state is FlightState.TAKING_OFF and self._takeoff_from is not None:
             t0, z0 = self._takeoff_from
             self._takeoff_rise_m = max(self._takeoff_rise_m, st.pos_enu[2] - z0)
             rise_min = self.params.supervisor.landed_height_m
-            if st.stamp_s - t0 >= p.takeoff_abort_s and self._takeoff_rise_m < rise_min:
-                sup.abort_takeoff(st.stamp_s, f"take-off aborted: risen {self._takeoff_rise_m:.3f} m (less than "
-                                  f"{rise_min} m) {st.stamp_s - t0:.2f} s after the take-off began: motors off")
+            if st.t_s - t0 >= p.takeoff_abort_s and self._takeoff_rise_m < rise_min:
+                sup.abort_takeoff(st.t_s, f"take-off aborted: risen {self._takeoff_rise_m:.3f} m (less than "
+                                  f"{rise_min} m) {st.t_s - t0:.2f} s after the take-off began: motors off")
         return None
 
     def _reset_law(self) -> None:

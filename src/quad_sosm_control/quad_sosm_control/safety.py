@@ -302,9 +302,13 @@ class CrashDetector:
                attitude_commanded: bool) -> str | None:
         """``attitude_commanded``: the active reference commands the attitude (an acrobatic segment)."""
         p = self.p
+        hist = self._vel_history
+        if hist and t_s < hist[-1][0]:
+            # The input re-anchored on stamps that went back (mocap_input.py): durations restart.
+            hist.clear()
+            self._tilt_since = self._rate_since = self._lying_since = None
         # Impact: a deceleration beyond what the motors can give (ControllerParams checks the limit
         # against thrust_max / m + g), from a speed above any landing's.
-        hist = self._vel_history
         hist.append((t_s, vel_enu))
         while len(hist) > 2 and t_s - hist[1][0] >= p.impact_window_s:
             del hist[0]
