@@ -12,4 +12,7 @@ quadfly_mission:
     circle_sample_hz: 20.0
     transfer_hold_s: 5.0
     step_timeout_s: 20.0
-    settled_tolerance_m: 0.1
+    settled_tolerance_m: 0.1     # a waypoint is reached within this at the end of its hold; landed too
+    hover_tolerance_m: 0.15      # largest hover error (tracking mode overshoots the take-off ramp: 9 cm)
+    circle_tolerance_m: 0.35     # largest circle error: paper mode lags by ~0.27 m (eq. 38); tracking ~3 cm
+    crash_tilt_deg: 60.0         # ground-truth tilt beyond this is a crash: emergency_stop, mission failed

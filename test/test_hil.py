@@ -55,7 +55,8 @@ def test_hil_mission_over_udp_with_5pct_loss_and_10ms_latency(tmp_path, monkeypa
     # Hover: the true thrust of each motor is m g / 4 whatever the calibration (4 motors, 4
     # equilibrium conditions); within 3 % (residual torques of the noisy loop).
     h = ph["hover"]
-    m = np.array([r for r in rec["motors"] if h["start_s"] + 1.0 <= r[0] <= h["start_s"] + h["duration_s"]])
+    t0 = s["t0_s"] + h["start_s"]                 # recording.json keeps the stamps as received
+    m = np.array([r for r in rec["motors"] if t0 + 1.0 <= r[0] <= t0 + h["duration_s"]])
     assert len(m) > 100
     np.testing.assert_allclose(m[:, 1:].mean(axis=0), HOVER_PER_MOTOR_N, rtol=0.03)
     assert all(c is not None for c in s["exit_codes"].values())

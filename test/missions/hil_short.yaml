@@ -14,3 +14,6 @@ quadfly_mission:
     transfer_hold_s: 3.0
     step_timeout_s: 20.0
     settled_tolerance_m: 0.2
+    hover_tolerance_m: 0.25      # paper mode holds ~0.11 m off in HIL (the bridge's 1 % calibration error)
+    circle_tolerance_m: 0.45
+    crash_tilt_deg: 60.0

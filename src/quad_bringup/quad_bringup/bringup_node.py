@@ -129,7 +129,9 @@ class MissionNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, "command_pose", 10)
         self.pub_traj = self.create_publisher(MultiDOFJointTrajectory, "command_trajectory", 10)
         self.state = "UNKNOWN"
-        self.truth = None
+        self.truth = None                   # ground truth: position (ENU), attitude, stamp
+        self.truth_q = None
+        self.truth_t = None
         self.last_mocap_t = -math.inf       # stamp of the newest pose seen on the mocap topic
         self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
@@ -155,8 +157,8 @@ class MissionNode(Node):
 
     def _on_odom(self, m: Odometry) -> None:
         p, q = m.pose.pose.position, m.pose.pose.orientation
-        self.truth = (p.x, p.y, p.z)
-        self.rec["odom"].append((stamp_to_s(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+        self.truth, self.truth_q, self.truth_t = (p.x, p.y, p.z), (q.w, q.x, q.y, q.z), stamp_to_s(m.header.stamp)
+        self.rec["odom"].append((self.truth_t, p.x, p.y, p.z, q.w, q.x, q.y, q.z))
 
     def _on_transition(self, m: String) -> None:
         self.transitions.append(m.data)
@@ -252,7 +254,8 @@ class MissionNode(Node):
             # The controller has motion capture when its commands carry fresh pose stamps (seeing poses
             # here is not enough: its own subscription may not be matched yet).
             mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
-            for a in self.mission.step(now, self.state, self.truth, mocap_ok):
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok, q_enu_flu=self.truth_q,
+                                       truth_t=self.truth_t):
                 self.execute(a)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name

@@ -71,12 +71,16 @@ class OfflineFlight:
                 if on_step is not None:
                     on_step(self)
 
-    def fly_mission(self, mp: MissionParams, timeout_s: float = 300.0) -> Mission:
+    def fly_mission(self, mp: MissionParams, timeout_s: float = 300.0, fault=None) -> Mission:
+        """``fault(flight, mission)``: called at every mission step (tests inject faults)."""
         mission = Mission(mp)
 
         def on_step(f: "OfflineFlight") -> None:
             now = f.sim.t_s
-            for a in mission.step(now, f.core.state.value, f.sim.state.pos_w, f.core.mocap_age_s(now) < 0.1):
+            if fault is not None:
+                fault(f, mission)
+            for a in mission.step(now, f.core.state.value, f.sim.state.pos_w, f.core.mocap_age_s(now) < 0.1,
+                                  q_enu_flu=f.sim.state.q_wb):
                 mission.result(a, *self.execute(a, now))
         while not (mission.done or mission.failed) and self.sim.t_s < timeout_s:
             self.run_until(self.sim.t_s + 0.1, on_step)
@@ -98,4 +102,8 @@ class OfflineFlight:
             return c.land(now)
         if a.kind == "disarm":
             return c.disarm(now)
+        if a.kind == "emergency_stop":
+            res, cmd = c.emergency_stop(now)
+            self._apply(cmd)
+            return res
         raise ValueError(a.kind)

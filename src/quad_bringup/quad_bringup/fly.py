@@ -113,7 +113,11 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         record: bool = True, recorder_files=None, recorder_overrides=None) -> dict:
     """``on_flying(group, node)``: called once when the controller reports FLYING (tests inject faults).
     ``record``: every topic into ``out/bag`` (quad_recorder, config/recorder.yaml); the plots then
-    come from that bag."""
+    come from that bag.
+
+    One time base for summary.json, the printed table and every figure: seconds after the mission's
+    arm request, on the flight's clock (simulated in lockstep, ROS time in real time), whose value at
+    the arm request is ``t0_s``. recording.json keeps the stamps as received (that clock)."""
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / "bag"
     if record and bag_dir.exists():
@@ -231,7 +235,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     wall = time.monotonic() - wall0
     s = mission.summary()
     sim_t = s["duration_s"] if s["phases"] else 0.0
-    s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
+    s.update(time_base=f"s after the arm request, t0_s on the {'simulated clock (/clock)' if lockstep else 'ROS clock'}",
+             wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
              sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
     s["plots"] = _plots(out, bag_dir if record else None, rec, s)
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
@@ -261,28 +266,33 @@ def _plots(out: Path, bag_dir: Path | None, rec: dict, s: dict) -> list[str]:
             except BagError as e:
                 s["recorder_failure"] = {"exit_code": code, "salvage_error": str(e)}
                 bag_dir = None
+    t0 = s["t0_s"] if s["phases"] else None
     if bag_dir is not None:
         try:
             from quad_flight_data.cli import plot_bag
-            s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True)
+            s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True, origin_s=t0)
+            s["figures"] = s["bag_summary"].pop("figures")
             return sorted(p.name for p in out.glob("*.png"))
         except BagError as e:
             s["bag_error"] = str(e)
             _say(f"[fly] the bag cannot be read ({e}); plots from the mission client instead")
-    log = flight_log.from_mission_record(rec)
-    return [p.name for p in plots.figures(log, out, s["phases"])]
+    log = flight_log.from_mission_record(rec, t0)
+    s["figures"] = {}
+    return [p.name for p in plots.figures(log, out, s["phases"], s["figures"])]
 
 
 def print_summary(s: dict) -> None:
-    print(f"mission: {s['result']}" + (f" ({s['reason']})" if s["reason"] else ""))
-    print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}")
-    t0 = s["phases"][0]["start_s"] if s["phases"] else 0.0
+    """The table of summary.json's own numbers (start: s after the arm request) and each criterion."""
+    print(f"mission: {s['result']}")
+    print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}  criterion")
     for ph in s["phases"]:
-        ph = dict(ph, start_s=ph["start_s"] - t0)
+        crit = f"{'ok' if ph['ok'] else 'FAILED'}: {ph['criterion']}" + (f" ({ph['detail']})" if ph["detail"] else "")
         if "rms_m" in ph:
             print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {ph['rms_m']:8.3f} "
-                  f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}")
+                  f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}  {crit}")
         else:
-            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f}")
+            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {'':8} {'':8} {'':9}  {crit}")
+    for f in s.get("failed", []):
+        print(f"failed: {f['phase']}: {f['criterion']}: {f['detail']}")
     print(f"{s['duration_s']:.1f} s simulated in {s['wall_s']:.1f} s wall ({s['sim_s_per_wall_s']:.1f}x), "
           f"sim {s['sim_mode']}")

@@ -69,18 +69,24 @@ def plot_dir(bag_path: str | Path, out: str | Path | None) -> Path:
     return Path(out) if out else Path(bag_path).with_name(Path(bag_path).name + "_plots")
 
 
-def plot_bag(bag_path: str | Path, out: str | Path | None = None, phases=None, quiet: bool = False) -> dict:
+def plot_bag(bag_path: str | Path, out: str | Path | None = None, phases=None, quiet: bool = False,
+             origin_s: float | None = None) -> dict:
+    """Figures, summary.md and summary.json of a bag. ``phases`` (mission phases) and ``origin_s`` (t = 0
+    on the bag's clock: ``quadfly fly``'s arm request) put the figures on the time base of a flight's
+    summary; the summary's ``figures`` says what each figure's time axis shows."""
     from . import flight_log, plots
     from .bag_reader import Bag
     out = plot_dir(bag_path, out)
     with Bag(bag_path) as bag:
         if not quiet:
             _say(f"reading {bag.path} ({bag.message_count} messages)")
-        log = flight_log.load(bag)
+        log = flight_log.load(bag, origin_s)
     for w in log.warnings:
         _say(f"warning: {w}")
-    files = plots.figures(log, out, phases)
+    index: dict = {}
+    files = plots.figures(log, out, phases, index)
     m = flight_log.metrics(log)
+    m.update(time_origin=log.origin, figures=index)
     (out / "summary.md").write_text(flight_log.summary_markdown(m, [f.name for f in files]))
     (out / "summary.json").write_text(json.dumps(m, indent=2))
     if not quiet:

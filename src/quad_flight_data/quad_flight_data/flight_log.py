@@ -1,7 +1,10 @@
 """A bag of the suite as numpy arrays (what the plots and the summary use), from sim or real flights.
 
-Every series is (t_s, values...) with t in seconds after the bag's first message, on the header
-stamps where the message has one (the clock the controller used) and on the log time otherwise.
+Every series is (t_s, values...) on the header stamps where the message has one (the clock the
+controller used) and on the log time otherwise, in seconds after one instant, ``origin``: the one the
+caller gives (``quadfly fly``: its arm request, so that the figures share the time base of its
+summary), else the first arm request the controller accepted (its ``~/requests``, in the bag), else the
+bag's first message.
 Topics are found by shape: any ``/vrpn_mocap/<body>/pose``; ground truth ``/<sim>/odom`` when the
 bag is from the simulator; the controller's and the bridge's topics by their names. Missing topics
 give empty arrays (a real flight has no ground truth; a sim flight has no bridge).
@@ -42,6 +45,13 @@ class FlightLog:
     transitions: list[tuple[float, str]] = field(default_factory=list)
     topics: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    origin: str = "the first message"   # what t = 0 is
+    start_s: float = 0.0                # the bag's first and last message on that time axis
+    end_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.end_s is None:
+            self.end_s = self.start_s + self.duration_s
 
     @property
     def path(self) -> np.ndarray:
@@ -57,7 +67,7 @@ class FlightLog:
                 out.append((start, t))
                 start = None
         if start is not None:
-            out.append((start, self.duration_s))
+            out.append((start, self.end_s))
         return out
 
 
@@ -68,17 +78,39 @@ def _num(kv: dict, key: str) -> float:
         return math.nan
 
 
-def load(bag: Bag) -> FlightLog:
+def _first_arm_s(bag: Bag, topic: str) -> float | None:
+    """``t`` [s] of the first accepted arm in the controller's request log (request_log.py)."""
+    import json
+    for _, _, m in bag.decoded([topic]):
+        try:
+            d = json.loads(m.data)
+        except ValueError:
+            continue
+        if d.get("request") == "arm" and d.get("ok"):
+            return float(d["t"])
+    return None
+
+
+def load(bag: Bag, origin_s: float | None = None, origin: str = "the arm request") -> FlightLog:
+    """``origin_s``: t = 0 on the bag's clock [s] (named ``origin``); default: see the module."""
     t0 = bag.start_ns
     names = list(bag.topics)
     bodies = sorted({m.group(1) for t in names if (m := re.fullmatch(r"/vrpn_mocap/([^/]+)/pose", t))})
     rb = bodies[0] if bodies else None
+    ctrl_ = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/reference")), "/sosm_controller")
+    if origin_s is None and f"{ctrl_}/requests" in bag.topics:
+        origin_s = _first_arm_s(bag, f"{ctrl_}/requests")
+        origin = "the controller's first accepted arm request"
+    if origin_s is None:
+        origin = "the bag's first message"
+    else:
+        t0 = round(origin_s * 1e9)
     warnings = []
     if len(bodies) > 1:
         warnings.append(f"several rigid bodies {bodies}: plotting {rb}")
     odom_topic = next((t for t in names if t.endswith("/odom") and bag.topics[t].msgtype == "nav_msgs/msg/Odometry"),
                       None)
-    ctrl = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/reference")), "/sosm_controller")
+    ctrl = ctrl_
     bridge = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/pulses")), "/quad_bridge")
     want = {f"/vrpn_mocap/{rb}/pose": "mocap", odom_topic: "odom", f"{ctrl}/reference": "ref",
             "/command_wrench": "cmd", f"{ctrl}/sigma": "sigma", f"{ctrl}/s_q": "s_q",
@@ -140,8 +172,9 @@ def load(bag: Bag) -> FlightLog:
         if len(a) > 1:
             arrays[k] = a[np.argsort(a[:, 0], kind="stable")]
     warnings.extend(bag.warnings)
-    return FlightLog(str(bag.path), (bag.end_ns - t0) * 1e-9, rb, states=states, transitions=transitions,
-                     topics={t: m.count for t, m in bag.topics.items()}, warnings=warnings, **arrays)
+    return FlightLog(str(bag.path), (bag.end_ns - bag.start_ns) * 1e-9, rb, states=states, transitions=transitions,
+                     topics={t: m.count for t, m in bag.topics.items()}, warnings=warnings, origin=origin,
+                     start_s=(bag.start_ns - t0) * 1e-9, **arrays)
 
 
 def _interp(series: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -211,17 +244,21 @@ def summary_markdown(m: dict, figures: list[str]) -> str:
     return "\n".join(lines)
 
 
-def from_mission_record(rec: dict) -> FlightLog:
-    """What ``quadfly fly``'s mission client saw (when no bag was recorded), as a FlightLog."""
+def from_mission_record(rec: dict, origin_s: float | None = None) -> FlightLog:
+    """What ``quadfly fly``'s mission client saw (when no bag was recorded), as a FlightLog; t = 0 at
+    ``origin_s`` (its arm request), else at the first sample."""
     odom, ref, cmd = _arr(rec.get("odom"), 8), _arr(rec.get("ref"), 4), _arr(rec.get("cmd"), 5)
     mot = rec.get("motors") or []
     motors = _arr(mot, max((len(r) for r in mot), default=5))
-    t0 = min((a[0, 0] for a in (odom, ref, cmd, motors) if len(a)), default=0.0)
+    first = min((a[0, 0] for a in (odom, ref, cmd, motors) if len(a)), default=0.0)
+    last = max((a[-1, 0] for a in (odom, ref, cmd) if len(a)), default=first)
+    t0 = first if origin_s is None else origin_s
     for a in (odom, ref, cmd, motors):
         if len(a):
             a[:, 0] -= t0
     empty = {k: _arr([], w) for k, w in (("mocap", 8), ("sigma", 4), ("s_q", 4), ("q_err", 5), ("pulses", 5),
                                          ("link", 6))}
-    dur = max((a[-1, 0] for a in (odom, ref, cmd) if len(a)), default=0.0)
-    return FlightLog("(mission client)", dur, None, odom=odom, ref=ref, cmd=cmd, motors=motors,
-                     states=[(t - t0, s) for t, s in rec.get("state", [])], **empty)
+    return FlightLog("(mission client)", last - first, None, odom=odom, ref=ref, cmd=cmd, motors=motors,
+                     states=[(t - t0, s) for t, s in rec.get("state", [])],
+                     origin="the first sample" if origin_s is None else "the arm request", start_s=first - t0,
+                     **empty)

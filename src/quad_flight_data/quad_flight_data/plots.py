@@ -23,11 +23,29 @@ def euler_deg(q: np.ndarray) -> np.ndarray:
     return np.degrees(np.vstack([roll, pitch, yaw]).T)
 
 
-def figures(log: FlightLog, out: Path, phases: list[dict] | None = None) -> list[Path]:
+def time_axis(axs) -> dict:
+    """What a figure's time axes show, read back from its artists: the span of the data and the
+    x of every vertical mark [s] (how a test checks that figures and summary share a time base)."""
+    xs, marks = [], set()
+    for ax in axs:
+        for ln in ax.get_lines():
+            x = np.asarray(ln.get_xdata(), dtype=float)
+            if ln.get_gid() == "mark":
+                marks.add(float(x[0]))
+            elif len(x):
+                xs.append((float(np.nanmin(x)), float(np.nanmax(x))))
+    return {"t_min_s": min((a for a, _ in xs), default=None), "t_max_s": max((b for _, b in xs), default=None),
+            "marks_s": sorted(marks)}
+
+
+def figures(log: FlightLog, out: Path, phases: list[dict] | None = None, index: dict | None = None) -> list[Path]:
+    """``phases``: mission phases (``start_s`` on the log's time axis) drawn as vertical lines, else the
+    flight-state changes. ``index``, when given, receives ``time_axis`` of each figure by file name."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files: list[Path] = []
     marks = [p["start_s"] for p in (phases or [])] or [t for t, _ in log.states]
+    what = "mission phases" if phases else "flight states"
 
     def finish(fig, axs, name: str, title: str) -> None:
         for ax in axs:
@@ -35,9 +53,11 @@ def figures(log: FlightLog, out: Path, phases: list[dict] | None = None) -> list
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=8, ncol=4, loc="best")
             for t in marks:
-                ax.axvline(t, color="0.8", lw=0.6, zorder=0)
+                ax.axvline(t, color="0.8", lw=0.6, zorder=0, gid="mark")
         axs[0].set_title(title)
-        axs[-1].set_xlabel("t [s] (vertical lines: flight states / mission phases)")
+        axs[-1].set_xlabel(f"t [s] since {log.origin} (vertical lines: {what})")
+        if index is not None:
+            index[name] = time_axis(axs)
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
         plt.close(fig)
