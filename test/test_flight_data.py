@@ -30,6 +30,17 @@ POSE = "geometry_msgs/msg/PoseStamped"
 STRING = "std_msgs/msg/String"
 
 
+# The offered QoS of a best-effort publisher as Jazzy's rosbag2 records it, hand-written from
+# rosbag2_storage/src/rosbag2_storage/qos.cpp (encode: history, depth, reliability, durability, deadline,
+# lifespan, liveliness, lease, avoid_ros_namespace_conventions; yaml-cpp block style) and from what the
+# graph reports for a publisher (rclpy get_publishers_info_by_topic with rmw_fastrtps: history unknown,
+# depth 0, infinite durations as rmw_time_t {sec: 9223372036, nsec: 854775807}, liveliness automatic).
+INF = "\n    sec: 9223372036\n    nsec: 854775807"
+JAZZY_BEST_EFFORT = (f"- history: unknown\n  depth: 0\n  reliability: best_effort\n  durability: volatile\n"
+                     f"  deadline:{INF}\n  lifespan:{INF}\n  liveliness: automatic\n"
+                     f"  liveliness_lease_duration:{INF}\n  avoid_ros_namespace_conventions: false")
+
+
 def pose_cdr(i: int, t_ns: int) -> bytes:
     P = TS.types[POSE]
     H, T = TS.types["std_msgs/msg/Header"], TS.types["builtin_interfaces/msg/Time"]
@@ -47,8 +58,8 @@ def write_bag(path: Path, storage: str, n: int = 200, period_ns: int = 10_000_00
     t0 = 1_700_000_000_000_000_000
     times = []
     with BagWriter(path, storage=storage, **kw) as w:
-        w.add_topic("/vrpn_mocap/quad/pose", POSE, [qos(False, False, 1)])
-        w.add_topic("/flight_state", STRING, [qos(True, True, 1)])
+        w.add_topic("/vrpn_mocap/quad/pose", POSE, [qos(False, False)])
+        w.add_topic("/flight_state", STRING, [qos(True, True)])
         for i in range(n):
             t = t0 + i * period_ns
             w.write("/vrpn_mocap/quad/pose", t, pose_cdr(i, t))
@@ -84,14 +95,14 @@ def test_bag_round_trip_through_independent_readers(tmp_path, storage):
     pose = topics["/vrpn_mocap/quad/pose"]
     assert pose["message_count"] == 200
     assert pose["topic_metadata"]["type_description_hash"] == TS.hash_rihs01(POSE)
-    assert pose["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "best_effort"
+    assert pose["topic_metadata"]["offered_qos_profiles"] == yaml.safe_load(JAZZY_BEST_EFFORT)
     assert topics["/flight_state"]["topic_metadata"]["offered_qos_profiles"][0]["durability"] == "transient_local"
     if storage == "mcap":
         msgs = mcap_messages(bag)
         poses = [m for m in msgs if m[0] == "/vrpn_mocap/quad/pose"]
         assert [m[1] for m in poses] == times
         assert poses[7][2].pose.position.y == -3.5 and poses[7][2].header.frame_id == "world"
-        assert poses[7][3] == POSE and yaml.safe_load(poses[7][4]["offered_qos_profiles"])[0]["depth"] == 1
+        assert poses[7][3] == POSE and poses[7][4]["offered_qos_profiles"] == JAZZY_BEST_EFFORT
         assert [m[2].data for m in msgs if m[0] == "/flight_state"] == ["S0", "S50", "S100", "S150"]
     else:
         db = sqlite3.connect(bag / "b_0.db3")
@@ -102,11 +113,36 @@ def test_bag_round_trip_through_independent_readers(tmp_path, storage):
         # CDR bytes exactly as serialised: the writer stores what the wire carried
         poses = [r for r in rows if r[0] == "/vrpn_mocap/quad/pose"]
         assert bytes(poses[1][2]) == pose_cdr(1, times[1])
-        assert db.execute("SELECT offered_qos_profiles FROM topics WHERE name='/flight_state'").fetchone()[0]
+        assert db.execute("SELECT offered_qos_profiles FROM topics WHERE name='/vrpn_mocap/quad/pose'"
+                          ).fetchone()[0] == JAZZY_BEST_EFFORT
     with Bag(bag) as b:                                     # and the suite's own reader (rosbags)
         assert b.topics["/vrpn_mocap/quad/pose"].count == 200
         got = [b.decode(t, raw).pose.position.z for t, _, raw in b.messages(["/vrpn_mocap/quad/pose"])]
         assert got == [1.0 + i for i in range(200)]
+
+
+def test_the_recorder_writes_what_the_graph_reports(tmp_path):
+    """Finite durations as rmw_time_t (1.5 s = {sec: 1, nsec: 500000000}); a profile whose history the
+    graph does report is written with it; subscription QoS adapted as rosbag2 adapts it."""
+    from quad_flight_data.recorder import OfferedQos, Recorder, RecorderParams
+    p = RecorderParams(bag_path=str(tmp_path / "r"), storage="mcap", compression="none", topics="all",
+                       exclude_regex="", discovery_period_s=0.5, split_max_duration_s=0.0, split_max_bytes=0,
+                       flush_period_s=0.2, fsync=False, queue_depth=100)
+    rec = Recorder(p)
+    assert rec.add_topic("/a", STRING, [OfferedQos(True, True, deadline_ns=1_500_000_000),
+                                        OfferedQos(False, True, "keep_last", 7, liveliness="manual_by_topic")]) \
+        == (False, True)                       # best effort unless all are reliable; latched if all are
+    rec.close()
+    meta = yaml.safe_load((tmp_path / "r" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    a, b = meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"]
+    assert a["deadline"] == {"sec": 1, "nsec": 500_000_000} and a["history"] == "unknown" and a["depth"] == 0
+    assert a["lifespan"] == {"sec": 9223372036, "nsec": 854775807}
+    assert (b["history"], b["depth"], b["liveliness"], b["reliability"]) == ("keep_last", 7, "manual_by_topic",
+                                                                             "best_effort")
+    with Bag(tmp_path / "r") as bag:
+        depth = publisher_qos(bag.topics["/a"].offered_qos)[2]
+    assert depth == 7                           # replay: a recorded keep_last depth, else rosbag2's 10
+    assert publisher_qos([qos(True, False)])[2] == 10
 
 
 def test_split_by_duration_and_size(tmp_path):
@@ -151,7 +187,7 @@ WRITER = textwrap.dedent("""
     from quad_flight_data.bag_writer import BagWriter
     from quad_flight_data.bag_format import qos
     w = BagWriter(sys.argv[1], storage=sys.argv[2], flush_period_s={flush})
-    w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False, 1)])
+    w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False)])
     i = 0
     while True:
         t = time.time_ns()
@@ -213,11 +249,16 @@ def test_salvage_of_a_truncated_mcap_gives_the_complete_chunks_and_never_a_trace
         with Bag(rep.output) as b:
             got = [t_ns for t, t_ns, _ in b.messages(["/vrpn_mocap/quad/pose"])]
         assert got == times[:len(got)] and len(got) > 400 * cut / len(data) - 40
-    # a damaged chunk in the middle: skipped and said, the chunks after it kept
+    # a damaged chunk in the middle: skipped and said, the chunks after it kept (the damage lands
+    # inside the records of the chunk nearest the file's middle, found from the file's chunk index)
     mid = tmp_path / "mid"
     mid.mkdir()
+    with open(bag / "t_0.mcap", "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    c = min(chunks, key=lambda c: abs(c.chunk_start_offset - len(data) // 2))
+    a = c.chunk_start_offset + c.chunk_length // 2
     x = bytearray(data)
-    x[len(data) // 2:len(data) // 2 + 40] = b"\xee" * 40
+    x[a:a + 40] = b"\xee" * 40
     (mid / "mid_0.mcap").write_bytes(bytes(x))
     rep = salvage(mid)
     assert "damaged chunk(s) skipped" in rep.files[0].problem
@@ -268,10 +309,10 @@ def test_a_foreign_type_is_read_from_the_bag_and_an_undecodable_topic_is_named(t
     lab = get_typestore(Stores.ROS2_JAZZY)           # what the lab's own build would have
     lab.register(get_types_from_msg("float64 x\nstring label\n", "lab_msgs/msg/Thing"))
     with BagWriter(bag) as w:
-        w.add_topic("/lab/thing", "lab_msgs/msg/Thing", [qos(True, False, 10)],
+        w.add_topic("/lab/thing", "lab_msgs/msg/Thing", [qos(True, False)],
                     info=TypeInfo("lab_msgs/msg/Thing", "float64 x\nstring label\n", lab.hash_rihs01("lab_msgs/msg/Thing")))
-        w.add_topic("/broken", STRING, [qos(True, False, 10)])
-        w.add_topic("/vrpn_mocap/quad/pose", POSE, [qos(False, False, 1)])
+        w.add_topic("/broken", STRING, [qos(True, False)])
+        w.add_topic("/vrpn_mocap/quad/pose", POSE, [qos(False, False)])
         w.write("/lab/thing", 10, b"\x00\x01\x00\x00" + struct.pack("<dI", 2.5, 3) + b"ab\x00")
         w.write("/broken", 11, b"\x00\x01\x00\x00\xff\xff")        # a String whose length runs past the end
         w.write("/vrpn_mocap/quad/pose", 12, pose_cdr(1, 12))
@@ -303,6 +344,13 @@ def test_schedule_keeps_the_recorded_spacing_divided_by_the_rate(tmp_path):
     assert plan[0].due_s == 0.0 and plan[1].due_s == pytest.approx(0.010, abs=1e-12)   # 20 ms / 2
     assert plan[-1].due_s == pytest.approx((times[-1] - times[0] - 5e8) / 1e9 / 2.0)
     assert {p.topic for p in plan} == {"/replay/pose"}
+    with Bag(tmp_path / "b") as b:          # progress: a line at 0, 10, ..., 100 % of the played span
+        s = Schedule(b, player_params())
+        lines = [ln for k, m in enumerate(s.one_pass()) if (ln := s.progress(m.t_ns, k + 1))]
+    pct = [int(ln.split("%")[0]) for ln in lines]
+    assert len(pct) == 11 and all(10 * k <= v <= 10 * k + 2 for k, v in enumerate(pct)), pct   # 20 ms = 1 %
+    assert lines[-1] == f"100 %: {(times[-1] - times[0]) / 1e9:.1f} of {(times[-1] - times[0]) / 1e9:.1f} s " \
+                        f"of the bag, {len(times)} messages played"
     with Bag(tmp_path / "b") as b:
         with pytest.raises(BagError, match="/nope"):
             Schedule(b, player_params(topics="/nope"))
@@ -316,7 +364,7 @@ def test_player_params_and_recorded_qos():
         player_params(remap="/a=/b")
     with pytest.raises(ConfigError, match="rate"):
         player_params(rate=0.0)
-    assert publisher_qos([qos(False, False, 1)])[:2] == (False, False)
-    assert publisher_qos([qos(True, True, 1)])[:2] == (True, True)
-    rel, lat, _, note = publisher_qos([qos(True, True, 1), qos(False, False, 1)])
+    assert publisher_qos([qos(False, False)])[:2] == (False, False)
+    assert publisher_qos([qos(True, True)])[:2] == (True, True)
+    rel, lat, _, note = publisher_qos([qos(True, True), qos(False, False)])
     assert (rel, lat) == (True, False) and "reliable, volatile" in note

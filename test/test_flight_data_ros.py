@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosgraph_msgs.msg import Clock
 
-from helpers import CONFIG
+from helpers import CONFIG, check_time_base
 from quad_common.stamps import stamp_to_ns
 from quad_flight_data.bag_reader import Bag
 from quad_flight_data.bag_format import BagError
@@ -51,7 +51,21 @@ def flight(tmp_path_factory):
     p = fly(out, new_domain_id())
     stdout, stderr = p.communicate(timeout=280)
     assert p.returncode == 0, stdout + stderr
+    (out.parent / "stdout.txt").write_text(stdout)
     return out
+
+
+def test_summary_table_and_figures_share_one_time_base(flight):
+    """summary.json, the printed table and every figure in seconds after the arm request (they once had
+    three: absolute sim time, time since the bag began, time since the arm request)."""
+    s = check_time_base(flight)
+    assert s["phases"][0]["name"] == "arm" and s["phases"][0]["start_s"] == 0.0
+    table = {}
+    for line in (flight.parent / "stdout.txt").read_text().splitlines():
+        cols = line.split()
+        if cols and cols[0] in {p["name"] for p in s["phases"]}:
+            table[cols[0]] = float(cols[1])
+    assert table == {p["name"]: pytest.approx(p["start_s"], abs=0.006) for p in s["phases"]}     # %.2f
 
 
 def test_the_recorded_bag_holds_what_was_published(flight):
@@ -69,6 +83,18 @@ def test_the_recorded_bag_holds_what_was_published(flight):
     assert qos["/vrpn_mocap/quad/pose"]["reliability"] == "best_effort"      # as the sim (vrpn_mocap) offers
     assert qos["/flight_state"]["durability"] == "transient_local"
     assert qos["/command_wrench"]["reliability"] == "reliable"
+    # written as Jazzy's rosbag2 writes what the graph reports (test_flight_data.JAZZY_BEST_EFFORT), in
+    # metadata.yaml and in each MCAP channel, read by mcap and by rosbags
+    from test_flight_data import JAZZY_BEST_EFFORT
+    assert [qos["/vrpn_mocap/quad/pose"]] == yaml.safe_load(JAZZY_BEST_EFFORT)
+    with open(sorted(bag.glob("*.mcap"))[0], "rb") as fh:
+        channels = {c.topic: c.metadata for c in make_reader(fh).get_summary().channels.values()}
+    assert channels["/vrpn_mocap/quad/pose"]["offered_qos_profiles"] == JAZZY_BEST_EFFORT
+    assert all(yaml.safe_load(c["offered_qos_profiles"])[0]["history"] == "unknown" for c in channels.values())
+    with Bag(bag) as b:
+        q = b.topics["/flight_state"].offered_qos[0]
+        assert (q.history.name, q.depth, q.durability.name, q.deadline.sec) == ("UNKNOWN", 0, "TRANSIENT_LOCAL",
+                                                                                 9223372036)
     # the flight from before arming to after landing, 75 Hz motion capture without a gap
     states = [m.data for _, m in msgs["/flight_state"]]
     assert states[0] == "DISARMED" and "FLYING" in states and states[-1] == "DISARMED"
@@ -159,8 +185,9 @@ def test_timed_replay_keeps_order_and_spacing(flight):
         probe.spin_until(lambda: len(got_cmd) >= len(want), 60, "replayed commands")
     finally:
         player.send_signal(signal.SIGINT)
-        player.communicate(timeout=20)
+        log = player.communicate(timeout=20)[0]
         probe.close()
+    assert "  0 %: 0.0 of " in log and "messages played" in log        # it says how far it is
     got = [stamp_to_ns(m.header.stamp) for m in got_cmd[:len(want)]]
     assert got == [s for _, s in want]                       # every message, in the recorded order
     # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time;

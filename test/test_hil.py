@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from helpers import CONFIG, ROOT
+from helpers import CONFIG, ROOT, check_time_base
 from quad_bridge.mavlink_link import mavlink, mavlink_time_10us, read_key_file
 from quad_bringup import fly
 from ros_helpers import new_domain_id, ros_env
@@ -47,6 +47,7 @@ def check_tracking(s):
 def test_hil_mission_over_udp_with_5pct_loss_and_10ms_latency(tmp_path, monkeypatch):
     out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", loss=0.05, latency_s=0.01))
     ph = check_tracking(s)
+    check_time_base(out)            # in real time too (its figures once had epoch seconds on the axis)
     d = s["diagnostics"]
     link, sim = d["quad_bridge: link"], d["quad_sim: simulator"]
     assert not any(k.startswith("rejected_") for k in link), link          # nothing forged here

@@ -185,7 +185,7 @@ def bench_bag(n: int = 50000) -> dict:
             path = Path(tmp) / key
             t0 = time.perf_counter()
             with BagWriter(path, storage=storage, compression=comp, flush_period_s=0.2) as w:
-                w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False, 1)])
+                w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False)])
                 for i in range(n):
                     w.write(0, 1_000_000_000 + i * 13_333_333, data)
                     if i % 100 == 0:

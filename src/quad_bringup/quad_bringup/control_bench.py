@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from quad_bridge.mixer import Mixer, MixerParams
-from quad_common.config import Validated, from_params, param
+from quad_common.config import ConfigError, Validated, from_params, param
 from quad_common.params_file import node_params
 from quad_sim_node.rigid_body import PlantState
 from quad_sim_node.simulator import SimParams, Simulator
@@ -358,7 +358,11 @@ def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=Non
     ctrls = controllers(bench_file, tracking_file, paper_file)
     scs = scenarios(b, world)
     if only:
+        names = [s.name for s in scs]
         scs = [s for s in scs if any(o in s.name for o in only)]
+        if not scs:
+            raise ConfigError(f"--only {' '.join(only)}: no scenario's name contains that; the scenarios are "
+                              f"{', '.join(names)}")
     out.mkdir(parents=True, exist_ok=True)
     runs, traces = [], {}
     total = len(ctrls) * len(scs) * len(b.seeds)

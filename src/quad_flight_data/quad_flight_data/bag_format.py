@@ -51,13 +51,27 @@ def type_info(msgtype: str) -> TypeInfo:
     return TypeInfo(msgtype, msgdef, ts.hash_rihs01(msgtype))
 
 
-def qos(reliable: bool, transient_local: bool, depth: int, keep_all: bool = False) -> Qos:
-    """One offered QoS profile in rosbag2's terms (deadline, lifespan, lease: infinite = 0)."""
-    zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_ALL if keep_all else QosHistory.KEEP_LAST, depth,
+INFINITE_NS = 2**63 - 1          # RMW_DURATION_INFINITE
+
+
+def rmw_time(ns: int) -> QosTime:
+    """A duration as rmw_time_t {sec, nsec}: infinite is {9223372036, 854775807}."""
+    return QosTime(*divmod(int(ns), 10**9))
+
+
+def qos(reliable: bool, transient_local: bool, *, history: str = "unknown", depth: int = 0,
+        deadline_ns: int = INFINITE_NS, lifespan_ns: int = INFINITE_NS, liveliness: str = "automatic",
+        lease_ns: int = INFINITE_NS) -> Qos:
+    """One offered QoS profile as Jazzy's rosbag2 records it: the publisher's profile as the graph reports
+    it (rosbag2_storage/qos.cpp serialises rclcpp's TopicEndpointInfo as is). Discovery does not carry
+    history and depth, so the graph reports ``unknown`` and 0; deadline, lifespan and liveliness lease
+    come as offered, the usual infinite ones as {sec: 9223372036, nsec: 854775807}; liveliness
+    ``automatic``. The defaults are that report for a publisher with the default durations."""
+    return Qos(QosHistory[history.upper()], depth,
                QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
                QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
-               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+               rmw_time(deadline_ns), rmw_time(lifespan_ns), QosLiveliness[liveliness.upper()], rmw_time(lease_ns),
+               False)
 
 
 def qos_yaml(profiles: list[Qos]) -> str:

@@ -40,6 +40,14 @@ def _qos(reliable: bool, transient_local: bool, depth: int) -> QoSProfile:
                       history=HistoryPolicy.KEEP_LAST, depth=depth)
 
 
+def offered_qos(q) -> OfferedQos:
+    """The graph's report of a publisher's QoS, as rosbag2 records it (history and depth as reported:
+    unknown and 0 with Fast DDS)."""
+    return OfferedQos(q.reliability == ReliabilityPolicy.RELIABLE, q.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+                      q.history.name.lower(), int(q.depth), q.deadline.nanoseconds, q.lifespan.nanoseconds,
+                      q.liveliness.name.lower(), q.liveliness_lease_duration.nanoseconds)
+
+
 class RecorderNode(Node):
     def __init__(self):
         super().__init__("quad_recorder")
@@ -70,9 +78,7 @@ class RecorderNode(Node):
                 self.rec.refused[topic] = f"type {types[0]} is not installed"
                 self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
                 continue
-            offered = [OfferedQos(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
-                                  i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL,
-                                  int(i.qos_profile.depth)) for i in pubs]
+            offered = [offered_qos(i.qos_profile) for i in pubs]
             sub_qos = self.rec.add_topic(topic, types[0], offered)
             if sub_qos is None:
                 self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
@@ -165,6 +171,9 @@ class PlayerNode(Node):
                 if pub is not None:
                     pub.publish(m.data)
                     self.played += 1
+                line = self.schedule.progress(m.t_ns, self.played)
+                if line is not None:
+                    self.get_logger().info(line)
             if not p.loop:
                 break
             self._last_clock_ns = -1        # a new pass: time starts again (as rosbag2 --loop)

@@ -21,8 +21,19 @@ class TopicMeta:
     msgdef: str
 
 
+def _bags_inside(path: Path) -> list[Path]:
+    """Bags one level down (a `quadfly fly` folder holds its bag in ``bag/``, ``bag_salvaged/``)."""
+    return sorted(d for d in path.iterdir() if d.is_dir() and (d / "metadata.yaml").exists())
+
+
 def _describe(path: Path, e: Exception) -> str:
     text = str(e) or type(e).__name__
+    storage = [f for f in path.glob("*") if f.suffix in (".mcap", ".db3")] if path.is_dir() else []
+    inside = _bags_inside(path) if path.is_dir() and not storage else []
+    if inside and not (path / "metadata.yaml").exists():
+        best = next((d for d in inside if d.name == "bag_salvaged"), inside[0])
+        return f"{path} is a folder, not a bag: the bag is {best}" + (
+            f" (it also holds {', '.join(str(d) for d in inside if d != best)})" if len(inside) > 1 else "")
     if not (path / "metadata.yaml").exists() and path.is_dir():
         return f"{path}: no metadata.yaml (an interrupted recording?): try `quadfly bag salvage {path}` ({text})"
     if any(w in text.lower() for w in ("magic", "footer", "summary", "truncat", "unexpected end", "eof")):

@@ -30,7 +30,8 @@ def _info(args) -> int:
         w = max((len(t) for t in bag.topics), default=10)
         for name, t in sorted(bag.topics.items()):
             q = t.offered_qos[0] if t.offered_qos else None
-            qs = f"{q.reliability.name.lower()}/{q.durability.name.lower()}/depth {q.depth}" if q else "-"
+            qs = "-" if q is None else f"{q.reliability.name.lower()}/{q.durability.name.lower()}" + (
+                f"/{q.history.name.lower()} {q.depth}" if q.history.name in ("KEEP_LAST", "KEEP_ALL") else "")
             print(f"  {name:<{w}}  {t.count:>7}  {t.msgtype}  [{qs}]")
     return 0
 

@@ -70,6 +70,7 @@ class Schedule:
         self.topics = wanted or sorted(bag.topics)
         self.remaps = params.remaps()
         self.t_first_ns = bag.start_ns + int(round(params.start_offset_s * 1e9))
+        self._shown = -1                # the last progress step shown
         if self.t_first_ns > bag.end_ns:
             raise BagError(f"{bag.path}: start_offset_s {params.start_offset_s} is past the bag's end "
                            f"({(bag.end_ns - bag.start_ns) / 1e9:.3f} s)")
@@ -77,7 +78,24 @@ class Schedule:
     def out_topic(self, topic: str) -> str:
         return self.remaps.get(topic, topic)
 
+    @property
+    def span_ns(self) -> int:
+        """Bag time one pass covers."""
+        return max(0, self.bag.end_ns - self.t_first_ns)
+
+    def progress(self, t_ns: int, played: int, step: float = 0.1) -> str | None:
+        """A progress line when the pass crosses the next ``step`` of its span (10 %, 20 %, ...), else None."""
+        span = self.span_ns
+        frac = 1.0 if span == 0 else min(1.0, (t_ns - self.t_first_ns) / span)
+        k = int(frac / step + 1e-9)
+        if k <= self._shown:
+            return None
+        self._shown = k
+        return (f"{frac * 100:3.0f} %: {(t_ns - self.t_first_ns) / 1e9:.1f} of {span / 1e9:.1f} s of the bag, "
+                f"{played} messages played")
+
     def one_pass(self) -> Iterator[Planned]:
+        self._shown = -1
         r = self.params.rate
         for topic, t_ns, raw in self.bag.messages(self.topics):
             if t_ns < self.t_first_ns:
@@ -85,13 +103,17 @@ class Schedule:
             yield Planned((t_ns - self.t_first_ns) / 1e9 / r, self.out_topic(topic), topic, t_ns, bytes(raw))
 
 
+DEFAULT_DEPTH = 10      # rclcpp's default, what rosbag2's player offers (Rosbag2QoS::default_history)
+
+
 def publisher_qos(profiles: list) -> tuple[bool, bool, int, str]:
     """(reliable, transient_local, depth, note) for replaying a topic with its recorded offered QoS.
-    Several publishers with different QoS: reliable/volatile, which every subscriber can match."""
+    Several publishers with different QoS: reliable/volatile, which every subscriber can match. Depth:
+    a recorded keep_last depth, else (the graph reports history unknown) rosbag2's default."""
     if not profiles:
-        return True, False, 10, "no offered QoS recorded: reliable, volatile"
+        return True, False, DEFAULT_DEPTH, "no offered QoS recorded: reliable, volatile"
     keys = {(p.reliability.name, p.durability.name) for p in profiles}
-    depth = max(1, max(p.depth for p in profiles))
+    depth = max((p.depth for p in profiles if p.history.name == "KEEP_LAST" and p.depth > 0), default=DEFAULT_DEPTH)
     if len(keys) > 1:
         return True, False, depth, f"publishers offered {sorted(keys)}: reliable, volatile"
     rel, dur = keys.pop()

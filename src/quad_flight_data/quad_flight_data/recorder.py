@@ -9,7 +9,7 @@ from pathlib import Path
 
 from quad_common.config import Validated, param
 
-from .bag_format import BagError, qos
+from .bag_format import INFINITE_NS, BagError, qos
 from .bag_writer import BagWriter
 
 
@@ -56,11 +56,16 @@ class RecorderParams(Validated):
 
 @dataclass(frozen=True)
 class OfferedQos:
-    """What one publisher offers (from the graph)."""
+    """What the graph reports one publisher offers (rclpy TopicEndpointInfo.qos_profile)."""
 
     reliable: bool
     transient_local: bool
-    depth: int
+    history: str = "unknown"        # discovery does not carry history and depth: the graph says unknown, 0
+    depth: int = 0
+    deadline_ns: int = INFINITE_NS
+    lifespan_ns: int = INFINITE_NS
+    liveliness: str = "automatic"
+    lease_ns: int = INFINITE_NS
 
 
 def subscription_qos(offered: list[OfferedQos]) -> tuple[bool, bool]:
@@ -102,7 +107,9 @@ class Recorder:
     def add_topic(self, topic: str, msgtype: str, offered: list[OfferedQos]) -> tuple[bool, bool] | None:
         """Register the topic; the subscription QoS (reliable, transient_local), or None if refused."""
         try:
-            self.writer.add_topic(topic, msgtype, [qos(o.reliable, o.transient_local, o.depth) for o in offered])
+            self.writer.add_topic(topic, msgtype, [
+                qos(o.reliable, o.transient_local, history=o.history, depth=o.depth, deadline_ns=o.deadline_ns,
+                    lifespan_ns=o.lifespan_ns, liveliness=o.liveliness, lease_ns=o.lease_ns) for o in offered])
         except BagError as e:
             self.refused[topic] = str(e)
             return None
