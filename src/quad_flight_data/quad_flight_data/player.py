@@ -80,8 +80,8 @@ class Schedule:
 
     @property
     def span_ns(self) -> int:
-        """Bag time one pass covers."""
-        return max(0, self.bag.end_ns - self.t_first_ns)
+        """Bag time one pass covers (rosbags' end time is one past the last message)."""
+        return max(0, self.bag.end_ns - 1 - self.t_first_ns)
 
     def progress(self, t_ns: int, played: int, step: float = 0.1) -> str | None:
         """A progress line when the pass crosses the next ``step`` of its span (10 %, 20 %, ...), else None."""
