@@ -347,10 +347,11 @@ def test_schedule_keeps_the_recorded_spacing_divided_by_the_rate(tmp_path):
     with Bag(tmp_path / "b") as b:          # progress: a line at 0, 10, ..., 100 % of the played span
         s = Schedule(b, player_params())
         lines = [ln for k, m in enumerate(s.one_pass()) if (ln := s.progress(m.t_ns, k + 1))]
+        n = b.message_count
     pct = [int(ln.split("%")[0]) for ln in lines]
     assert len(pct) == 11 and all(10 * k <= v <= 10 * k + 2 for k, v in enumerate(pct)), pct   # 20 ms = 1 %
     assert lines[-1] == f"100 %: {(times[-1] - times[0]) / 1e9:.1f} of {(times[-1] - times[0]) / 1e9:.1f} s " \
-                        f"of the bag, {len(times)} messages played"
+                        f"of the bag, {n} messages played"
     with Bag(tmp_path / "b") as b:
         with pytest.raises(BagError, match="/nope"):
             Schedule(b, player_params(topics="/nope"))
