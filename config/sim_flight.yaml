@@ -33,6 +33,9 @@ quad_sim:
       outage_duration_s: 0.0
       twist_angular_frame: body
       seed: 1
+    allow_network_discovery: false  # the sim impersonates vrpn_mocap: it starts only with discovery on this
+                                    # host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), never on domain 0 or on
+                                    # a domain a real flight holds (docs/design.md, "Isolation")
     actuator_input: wrench        # wrench: command_wrench -> the vehicle's mixer | mavlink: the PWM stage (HIL)
     # Emulated onboard PWM stage (actuator_input: mavlink). Its ESC/rotor curve is the vehicle's *true*
     # one; the bridge has its own calibration (config/bridge.yaml), a little off, as in reality.

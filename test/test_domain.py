@@ -65,3 +65,64 @@ def test_released_leases_go_back_to_the_pool(lockdir):
         domain.lease("t2", pool=range(3, 4))
     a.release()
     assert domain.lease("t2", pool=range(3, 4)).domain == 3
+
+
+LOCAL = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+def test_discovery_beyond_this_host_and_domain_0_are_named():
+    assert domain.discovery_problem(5, LOCAL) is None
+    assert domain.discovery_problem(5, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "off"}) is None
+    assert domain.discovery_problem(5, {"ROS_LOCALHOST_ONLY": "1"}) is None            # the deprecated form
+    assert "SUBNET" in domain.discovery_problem(5, {})                                  # Jazzy's default
+    assert "SUBNET" in domain.discovery_problem(5, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+                                                    "ROS_LOCALHOST_ONLY": "1"})         # the range wins
+    assert "ROS_STATIC_PEERS=10.0.0.7" in domain.discovery_problem(5, dict(LOCAL, ROS_STATIC_PEERS="10.0.0.7"))
+    assert "domain 0" in domain.discovery_problem(0, LOCAL)
+
+
+def test_a_simulation_refuses_a_real_flights_domain_and_leases_a_free_one(lockdir):
+    real = _child("""
+        from quad_common.domain import lease, REAL_FLIGHT
+        lz = lease(REAL_FLIGHT, 11)
+        print("held", flush=True)
+        input()
+    """, lockdir)
+    try:
+        assert real.stdout.readline().strip() == "held"
+        for allow in (False, True):             # the override lifts the network checks, never this one
+            with pytest.raises(domain.NotIsolated, match=rf"domain 11 is held by a real flight .*pid {real.pid}"):
+                domain.guard_simulation(11, LOCAL, allow)
+    finally:
+        real.kill()
+        real.wait()
+    with pytest.raises(domain.NotIsolated, match="SUBNET.*allow_network_discovery"):
+        domain.guard_simulation(12, {}, False)
+    assert domain.guard_simulation(12, {}, True) is not None        # an explicit override
+    sim = _child("""
+        from quad_common.domain import guard_simulation
+        lz = guard_simulation(13, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, False)
+        print(lz.domain, flush=True)
+        input()
+    """, lockdir)
+    try:
+        assert sim.stdout.readline().strip() == "13"
+        assert domain.holder(13)["purpose"] == domain.SIMULATION
+        with pytest.raises(domain.DomainBusy, match=r"simulation \(quad_sim\)"):
+            domain.lease(domain.REAL_FLIGHT, 13)     # while the sim runs, a real flight cannot take its domain
+    finally:
+        sim.kill()
+        sim.wait()
+    # a domain another (simulated) flight holds is shared: the sim joins it without a lease of its own
+    flight = _child("""
+        from quad_common.domain import lease
+        lz = lease("quadfly fly", 14)
+        print("held", flush=True)
+        input()
+    """, lockdir)
+    try:
+        assert flight.stdout.readline().strip() == "held"
+        assert domain.guard_simulation(14, LOCAL, False) is None
+    finally:
+        flight.kill()
+        flight.wait()

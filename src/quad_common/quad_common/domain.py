@@ -136,3 +136,59 @@ def lease(purpose: str, domain: int | None = None, pool: range = POOL) -> Domain
         if got is not None:
             return got
     raise DomainBusy(f"every ROS domain in {pool.start}..{pool.stop - 1} is leased on this host")
+
+
+REAL_FLIGHT = "real flight"     # the purpose a real vehicle's flight leases its domain with
+SIMULATION = "simulation (quad_sim)"
+LOCAL_RANGES = ("LOCALHOST", "OFF")
+
+
+class NotIsolated(RuntimeError):
+    """A simulator must not start here: its impersonated motion capture could reach a real flight."""
+
+
+def discovery_problem(domain: int, env) -> str | None:
+    """Why DDS traffic on ``domain`` with the environment ``env`` could leave this host, or None.
+
+    Jazzy discovers on the subnet unless ROS_AUTOMATIC_DISCOVERY_RANGE says LOCALHOST (or OFF), or the
+    deprecated ROS_LOCALHOST_ONLY=1 stands in for an unset range; ROS_STATIC_PEERS adds hosts even then.
+    Domain 0 is where every ROS install starts: a real flight started by hand is there."""
+    rng = (env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "").strip().upper()
+    if not rng and (env.get("ROS_LOCALHOST_ONLY") or "").strip() == "1":
+        rng = "LOCALHOST"
+    if rng not in LOCAL_RANGES:
+        return f"ROS_AUTOMATIC_DISCOVERY_RANGE={rng or '(unset: SUBNET)'} reaches other hosts: set it to LOCALHOST"
+    peers = (env.get("ROS_STATIC_PEERS") or "").strip()
+    if peers:
+        return f"ROS_STATIC_PEERS={peers} reaches other hosts: unset it"
+    if domain == 0:
+        return "ROS domain 0 is the default of every ROS install, a real flight's included: set ROS_DOMAIN_ID " \
+               "to a domain of the simulation's own (quadfly fly leases one)"
+    return None
+
+
+def guard_simulation(domain: int, env, allow_network: bool) -> DomainLease | None:
+    """The checks a simulator that impersonates vrpn_mocap makes before it publishes anything.
+
+    A domain a real flight holds on this host is always refused; discovery beyond this host (and domain 0)
+    only with ``allow_network`` (a HIL bench spread over several hosts, never with a vehicle on the
+    network). A free domain is then leased for the simulation's lifetime, so that a real flight cannot
+    take it while the sim runs; one held by a test or a ``quadfly fly`` (the sim's own parent, or a
+    flight it joins) is shared. Raises NotIsolated with the reason."""
+    def real_flight() -> None:
+        h = holder(domain)
+        if h and h.get("purpose") == REAL_FLIGHT:
+            raise NotIsolated(f"ROS domain {domain} is held by a real flight on this host (pid {h.get('pid')}): "
+                              "a simulator there would feed its controller fake motion capture")
+    real_flight()
+    if not allow_network:
+        why = discovery_problem(domain, env)
+        if why:
+            raise NotIsolated(f"{why} (allow_network_discovery: true overrides this, for a HIL bench whose "
+                              "nodes run on several hosts of a network without a real vehicle)")
+    try:
+        got = lease(SIMULATION, domain)
+    except DomainBusy:
+        got = None
+    real_flight()                       # taken between the two looks
+    return got

@@ -20,6 +20,7 @@ executor briefly each sample period so that the controller's watchdog commands g
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 
@@ -34,7 +35,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from quad_common.config import param_names
+from quad_common.config import ConfigError, param_names
+from quad_common.domain import NotIsolated, guard_simulation
 from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, run_node, set_stamp
 
 from .disturbances import Disturbances
@@ -54,6 +56,8 @@ class SimNode(Node):
         read_only = [n for n in param_names(SimNodeParams) if not n.startswith(RUNTIME_SETTABLE)]
         self.params = NodeParams(self, SimNodeParams, read_only, on_change=self._on_params)
         p = self.params.value
+        # Before anything is published: never on a real flight's domain, never beyond this host.
+        self._domain_lease = guard_simulation(self.context.get_domain_id(), os.environ, p.allow_network_discovery)
         self.sim = Simulator(p)
         self.lockstep = p.mode == "lockstep"
         base = f"/vrpn_mocap/{p.rigid_body}"
@@ -235,7 +239,7 @@ def _spin(node: SimNode) -> None:
 
 
 def main(args=None) -> int:
-    return run_node(SimNode, "quad_sim", args, spin=_spin)
+    return run_node(SimNode, "quad_sim", args, spin=_spin, config_errors=(ConfigError, NotIsolated))
 
 
 if __name__ == "__main__":

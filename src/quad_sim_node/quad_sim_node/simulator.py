@@ -140,6 +140,10 @@ class SimNodeParams(SimParams):
                                 choices=("wrench", "mavlink"))
     stage: StageParams
     stage_link: LinkParams
+    allow_network_discovery: bool = param("let the sim run with DDS discovery beyond this host or on domain 0 "
+                                          "(a HIL bench on several hosts of a network without a real vehicle); "
+                                          "false: it refuses to start unless ROS_AUTOMATIC_DISCOVERY_RANGE is "
+                                          "LOCALHOST. A domain a real flight holds is refused regardless")
 
     def _validate(self) -> None:
         super()._validate()
