@@ -117,7 +117,7 @@ def test_the_recorded_bag_holds_what_was_published(flight):
 
 def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path):
     cli = [PY, "-m", "quad_bringup.cli", "bag", "rerun", str(flight / "bag"), "--quiet"]
-    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_flight_75hz.yaml"), "--expect-identical",
+    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_tracking_75hz.yaml"), "--expect-identical",
                               "--out", str(tmp_path / "same")], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     same = json.loads((tmp_path / "same" / "rerun.json").read_text())
@@ -128,7 +128,7 @@ def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path
     # are the recorded ones: the replay is open loop)
     gains = tmp_path / "gains.yaml"
     gains.write_text("sosm_controller:\n  ros__parameters:\n    gains:\n      alpha: 12.0\n")
-    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_flight_75hz.yaml"), str(gains),
+    r = subprocess.run(cli + ["--params", str(CONFIG / "controller_tracking_75hz.yaml"), str(gains),
                               "--out", str(tmp_path / "other")], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     other = json.loads((tmp_path / "other" / "rerun.json").read_text())

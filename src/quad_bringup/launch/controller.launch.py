@@ -1,7 +1,8 @@
 """Full ROS 2 installs, real flights: the controller alone, next to vrpn_mocap (motion capture) and the
-bridge. The controller runs on the wall clock.
+bridge. The controller runs on the wall clock. Real flights use tracking mode (it holds position under
+calibration error); controller_flight_75hz.yaml, the paper's law, is for reproducing the paper.
 
-    ros2 launch quad_bringup controller.launch.py params_file:=/path/to/config/controller_flight_75hz.yaml
+    ros2 launch quad_bringup controller.launch.py params_file:=/path/to/config/controller_tracking_75hz.yaml
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument

@@ -1,7 +1,9 @@
 """Full ROS 2 installs: the simulator and the controller, with the same params files `quadfly fly` uses.
 
+    export ROS_DOMAIN_ID=42 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST   # the sim refuses anything else
     ros2 launch quad_bringup sim_flight.launch.py config_dir:=/path/to/quad_sosm/config
 
+The controller flies tracking mode, as on a real vehicle (controller_flight_75hz.yaml: the paper's law).
 Then fly with the services (`ros2 service call /arm std_srvs/srv/Trigger`, `/takeoff`, `/land`, ...)
 or `quadfly fly`'s mission. In lockstep the controller runs on the simulator's /clock.
 """
@@ -21,6 +23,6 @@ def generate_launch_description():
              parameters=[PathJoinSubstitution([cfg, "paper_vehicle.yaml"]),
                          PathJoinSubstitution([cfg, "sim_flight.yaml"])]),
         Node(package="quad_sosm_control", executable="sosm_controller", name="sosm_controller", output="screen",
-             parameters=[PathJoinSubstitution([cfg, "controller_flight_75hz.yaml"]),
+             parameters=[PathJoinSubstitution([cfg, "controller_tracking_75hz.yaml"]),
                          {"use_sim_time": LaunchConfiguration("use_sim_time")}]),
     ])

@@ -202,7 +202,9 @@ class MissionNode(Node):
         return f"controller not ready after {timeout_s} s (services missing: {missing or 'none'}, " \
                f"flight state {self.state}, recorder lacks {self.recorder_missing(recorder_topics) or 'nothing'})"
 
-    def execute(self, a: Action) -> None:
+    def execute(self, a: Action, now_s: float) -> None:
+        """Setpoints are stamped ``now_s``, the moment the mission began their phase (a trajectory starts
+        at its stamp: the mission's reference and the controller's then share their t = 0)."""
         if a.kind in SERVICES:
             fut = self.clients_[a.kind].call_async(Trigger.Request())
             self.pending += 1
@@ -214,14 +216,14 @@ class MissionNode(Node):
             fut.add_done_callback(done)
         elif a.kind == "pose":
             m = PoseStamped()
-            m.header.stamp = self.get_clock().now().to_msg()
+            set_stamp(m.header.stamp, now_s)
             m.header.frame_id = "world"
             m.pose.position.x, m.pose.position.y, m.pose.position.z = a.pos_enu
             m.pose.orientation.w = 1.0
             self.pub_pose.publish(m)
         elif a.kind == "trajectory":
             m = MultiDOFJointTrajectory()
-            m.header.stamp = self.get_clock().now().to_msg()
+            set_stamp(m.header.stamp, now_s)
             m.header.frame_id = "world"
             m.joint_names = ["base_link"]
             for t, p, v in zip(a.times_s, a.points_enu, a.vels_enu):
@@ -256,7 +258,7 @@ class MissionNode(Node):
             mocap_ok = now - self.last_command_t < 0.1 and now - self.last_mocap_t < 0.1
             for a in self.mission.step(now, self.state, self.truth, mocap_ok, q_enu_flu=self.truth_q,
                                        truth_t=self.truth_t):
-                self.execute(a)
+                self.execute(a, now)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name
                 progress(now, phase)

@@ -44,7 +44,9 @@ def _fly(args) -> int:
     from . import config, fly
     d = config.config_dir()
     sim_files = args.sim or [d / "paper_vehicle.yaml", d / "sim_flight.yaml"]
-    ctrl_files = args.controller or [d / "controller_flight_75hz.yaml"]
+    # Tracking mode, what a real flight uses: it holds position under calibration error (paper mode, for
+    # reproducing the paper, has no integral: 11 cm off in HIL from a 1 % thrust-map error).
+    ctrl_files = args.controller or [d / "controller_tracking_75hz.yaml"]
     hil = None
     if args.hil:
         hil = fly.HilSpec(link=args.link, baud=args.baud, loss=args.loss, latency_s=args.latency,
@@ -123,8 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--out", required=True, help="output directory: summary.json, plots, node logs")
     pf.add_argument("--sim", action="append", help="params file(s) of quad_sim (default: "
                     "config/paper_vehicle.yaml + config/sim_flight.yaml); repeat for several")
-    pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller "
-                    "(default: config/controller_flight_75hz.yaml); repeat for several")
+    pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default: "
+                    "config/controller_tracking_75hz.yaml, tracking mode as on a real vehicle; the paper's law: "
+                    "config/controller_flight_75hz.yaml); repeat for several")
     pf.add_argument("--mission", help="params file with the quadfly_mission section (default config/mission.yaml)")
     pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: a free one "
                     "of 1-101 leased host-wide; $ROS_DOMAIN_ID is never inherited)")
