@@ -29,9 +29,12 @@ CTRL = [CONFIG / "controller_flight_75hz.yaml"]
 HOVER_PER_MOTOR_N = 0.422 * 9.81 / 4
 
 
-def fly_hil(tmp_path, monkeypatch, hil, on_flying=None, timeout=120.0):
+def fly_hil(tmp_path, monkeypatch, hil, on_flying=None, timeout=120.0, record=False):
+    """``record``: only where the bag is used; the recorder is the busiest process of a flight, and a
+    real-time flight needs the CPU on time (two suites share 2 cores)."""
     out = tmp_path / "hil"
-    s = fly.fly(out, SIM, CTRL, MISSION, domain_id=new_domain_id(), wall_timeout_s=timeout, progress=False, hil=hil, on_flying=on_flying)
+    s = fly.fly(out, SIM, CTRL, MISSION, domain_id=new_domain_id(), wall_timeout_s=timeout, progress=False, hil=hil,
+                on_flying=on_flying, record=record)
     return out, s, json.loads((out / "recording.json").read_text())
 
 
@@ -45,7 +48,7 @@ def check_tracking(s):
 
 
 def test_hil_mission_over_udp_with_5pct_loss_and_10ms_latency(tmp_path, monkeypatch):
-    out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", loss=0.05, latency_s=0.01))
+    out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", loss=0.05, latency_s=0.01), record=True)
     ph = check_tracking(s)
     check_time_base(out)            # in real time too (its figures once had epoch seconds on the axis)
     d = s["diagnostics"]
@@ -67,7 +70,7 @@ def test_hil_mission_over_a_pty_serial_link_at_57600_baud(tmp_path):
     """Through the CLI, as a user runs it: the shaper makes the pty pair and imposes 57 600 baud."""
     out = tmp_path / "hil_serial"
     r = subprocess.run([sys.executable, "-m", "quad_bringup.cli", "fly", "--hil", "--link", "serial", "--baud", "57600",
-                        "--mission", str(MISSION), "--out", str(out), "--quiet", "--timeout", "120"],
+                        "--mission", str(MISSION), "--out", str(out), "--quiet", "--timeout", "120", "--no-record"],
                        env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=250)
     assert r.returncode == 0, r.stdout + r.stderr
     s = json.loads((out / "summary.json").read_text())

@@ -39,10 +39,21 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
     return env, lz
 
 
+# CPU priority (niceness) of the nodes. A lockstep flight is a batch job: deterministic at any speed and
+# taking all the CPU it can, so it yields to work with deadlines on the same host (a real-time flight, the
+# mission client that must keep up with simulated time). In real time the chain that closes the loop (the
+# sim as the world, controller, bridge, link) asks for priority where the host allows it (root or
+# CAP_SYS_NICE), and the recorder yields to it: it has queues, the chain has deadlines (PX4 runs its
+# logger at a low priority for the same reason).
+BATCH_NICE = 10
+REALTIME_NICE = -10
+
+
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
     ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
-    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {})),
-            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params)]
+    nice = BATCH_NICE if lockstep else REALTIME_NICE
+    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), nice=nice),
+            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, nice=nice)]
 
 
 def free_udp_port() -> int:
@@ -87,14 +98,15 @@ def start_hil(group: ProcessGroup, out: Path, hil: HilSpec, key_file: Path) -> t
         if hil.shaper:
             pa, pb = free_udp_port(), free_udp_port()
             group.start_argv("shaper", [executable("quad_link_shaper"), "udp", "--a-port", str(pa), "--b-port", str(pb),
-                                        "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args])
+                                        "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args],
+                             nice=REALTIME_NICE)
             bridge["link.udp_remote"] = f"127.0.0.1:{pa}"
         else:
             bridge["link.udp_remote"] = f"127.0.0.1:{p_stage}"
     else:
         a, b = out / "tty_bridge", out / "tty_vehicle"
         group.start_argv("shaper", [executable("quad_link_shaper"), "pty", "--link-a", str(a), "--link-b", str(b),
-                                    "--ready-file", str(ready), *shaper_args])
+                                    "--ready-file", str(ready), *shaper_args], nice=REALTIME_NICE)
         bridge.update({"link.transport": "serial", "link.serial_device": str(a), "link.baud": str(hil.baud)})
         stage.update({"stage_link.transport": "serial", "stage_link.serial_device": str(b),
                       "stage_link.baud": str(hil.baud)})
@@ -163,7 +175,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if record:      # first, so that it sees the other nodes' topics appear
             group.start(NodeSpec("recorder", "quad_recorder", recorder_files,
                                  {"bag_path": str(bag_dir), "use_sim_time": "true" if lockstep else "false",
-                                  **(recorder_overrides or {})}))
+                                  **(recorder_overrides or {})}, nice=BATCH_NICE))
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
@@ -171,7 +183,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
         if hil is not None:
-            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over))
+            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over, nice=REALTIME_NICE))
         from .bringup_node import MissionNode, ros_init   # after the environment is set: the domain is read at init
         ros_init()
         ros_started = True

@@ -4,6 +4,11 @@
 Each node runs in its own session (process group) with its output in ``DIR/logs/<name>.log``;
 ``stop_all`` sends SIGINT (rclpy's clean shutdown), then SIGTERM, then SIGKILL, so that no
 process is left behind, whatever happened.
+
+A node's ``nice`` sets its CPU priority: the niceness of the process and, where the kernel groups each
+session for scheduling (autogroup), of its session's group, without which a process alone in its session
+would compete as if not niced at all. Raising a niceness (> 0: yield) needs no privilege; lowering it
+(< 0: priority) needs root or CAP_SYS_NICE and is skipped without.
 """
 from __future__ import annotations
 
@@ -35,6 +40,7 @@ class NodeSpec:
     params_files: list[Path] = field(default_factory=list)
     params: dict[str, str] = field(default_factory=dict)     # -p name:=value
     remaps: dict[str, str] = field(default_factory=dict)     # -r from:=to
+    nice: int = 0                  # > 0: yield the CPU (no deadline); < 0: priority (deadlines), if allowed
 
     def argv(self) -> list[str]:
         a = [executable(self.exe), "--ros-args"]
@@ -45,6 +51,20 @@ class NodeSpec:
         for k, v in self.remaps.items():
             a += ["-r", f"{k}:={v}"]
         return a
+
+
+def set_priority(pid: int, nice: int) -> None:
+    """Best effort: the niceness of the process (a child just started: its threads inherit it), and of
+    its session's autogroup when the kernel has them (/proc/sys/kernel/sched_autogroup_enabled)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, pid, nice)
+    except OSError:
+        pass
+    try:
+        with open(f"/proc/{pid}/autogroup", "w") as f:
+            f.write(str(nice))
+    except OSError:
+        pass
 
 
 class ProcessGroup:
@@ -60,13 +80,17 @@ class ProcessGroup:
         self._logs.append(log)
         p = subprocess.Popen(spec.argv(), stdout=log, stderr=subprocess.STDOUT, env=self.env,
                              start_new_session=True)
+        if spec.nice:
+            set_priority(p.pid, spec.nice)
         self.procs[spec.name] = p
         return p
 
-    def start_argv(self, name: str, argv: list[str]) -> subprocess.Popen:
+    def start_argv(self, name: str, argv: list[str], nice: int = 0) -> subprocess.Popen:
         log = open(self.log_dir / f"{name}.log", "w")
         self._logs.append(log)
         p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env, start_new_session=True)
+        if nice:
+            set_priority(p.pid, nice)
         self.procs[name] = p
         return p
 
