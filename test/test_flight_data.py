@@ -191,29 +191,40 @@ WRITER = textwrap.dedent("""
     i = 0
     while True:
         t = time.time_ns()
+        print("w", i, t, flush=True)      # before write: the parent knows what may be in the bag
         w.write("/vrpn_mocap/quad/pose", t, pose_cdr(i, t))
+        print("ok", i, flush=True)        # after write returned: what must be in it (sqlite3)
         w.poll()
-        print(i, t, flush=True)       # after write returned: the parent knows what was handed over
         i += 1
         time.sleep(0.005)
 """)
 
 
-def _killed_writer(tmp_path: Path, storage: str, flush_s: float, run_s: float) -> tuple[Path, list[int]]:
+def _killed_writer(tmp_path: Path, storage: str, flush_s: float, messages: int):
+    """(bag, announced, returned): the stamps of the messages handed to write(), in order, and how many
+    of those write() had returned from when the kill landed (the one in between is in flight: on disk
+    or not, the child cannot have said). Killed once ``messages`` writes have returned, however long
+    that takes on a loaded machine."""
     bag = tmp_path / f"killed_{storage}"
     src = WRITER.format(path=[str(Path(__file__).parent)] + sys.path, flush=flush_s)
     p = subprocess.Popen([sys.executable, "-c", src, str(bag), storage], stdout=subprocess.PIPE, text=True)
-    time.sleep(run_s)
+    seen = []
+    while sum(1 for ln in seen if ln.startswith("ok ")) < messages:
+        line = p.stdout.readline()
+        assert line, "the writer died on its own"
+        seen.append(line)
     os.kill(p.pid, signal.SIGKILL)
     out, _ = p.communicate()
-    written = [int(line.split()[1]) for line in out.splitlines() if len(line.split()) == 2]
-    return bag, written
+    lines = [ln.split() for ln in "".join(seen).splitlines() + out.splitlines()]
+    announced = [int(f[2]) for f in lines if len(f) == 3 and f[0] == "w"]
+    returned = sum(1 for f in lines if len(f) == 2 and f[0] == "ok")
+    return bag, announced, returned
 
 
 @pytest.mark.parametrize("storage,flush_s", [("mcap", 0.2), ("sqlite3", 0.2)])
 def test_kill_9_loses_at_most_the_flush_window_and_salvage_recovers_the_rest(tmp_path, storage, flush_s):
-    bag, written = _killed_writer(tmp_path, storage, flush_s, 2.0)
-    assert len(written) > 150
+    bag, announced, returned = _killed_writer(tmp_path, storage, flush_s, 300)       # ~2 s of writing
+    assert returned >= 300 and returned <= len(announced) <= returned + 1
     assert not (bag / "metadata.yaml").exists()
     with pytest.raises(BagError, match="salvage"):          # the reader says what to do, naming the bag
         Bag(bag)
@@ -223,14 +234,13 @@ def test_kill_9_loses_at_most_the_flush_window_and_salvage_recovers_the_rest(tmp
     with Bag(rep.output) as b:
         got = [b.decode(t, raw).header.stamp for t, _, raw in b.messages()]
     got_ns = [s.sec * 10**9 + s.nanosec for s in got]
-    assert got_ns == written[:len(got_ns)]                  # a prefix of what was written, in order
-    lost_s = (written[-1] - got_ns[-1]) * 1e-9
+    assert got_ns == announced[:len(got_ns)]                # a prefix of what was handed over, in order
     if storage == "sqlite3":
-        # autocommit in WAL: everything write() returned from is on disk (at most the one in flight
-        # between write() and the print is unknown to us, never one we were told about)
-        assert len(got_ns) >= len(written)
+        # autocommit in WAL: everything write() returned from is on disk; the one in flight may be
+        assert len(got_ns) >= returned
     else:
         # MCAP: what was flushed survives; the open chunk (< flush period of messages) is lost
+        lost_s = (announced[returned - 1] - got_ns[-1]) * 1e-9
         assert lost_s <= flush_s + 0.05, lost_s
         assert not rep.files[0].complete
 
