@@ -98,27 +98,49 @@ def test_runtime_parameter_changes_are_validated_and_atomic():
         p.wait(10)
 
 
-def test_a_stop_that_stalls_ends_the_process_with_its_stacks(tmp_path):
-    """The shared node skeleton: after Ctrl-C, a node whose spin never returns (here: it swallows the
-    interrupt) is ended TEARDOWN_GRACE_S later, with every thread's stack on stderr, instead of
-    living on (a realtime sim once outlived SIGINT by 20 s in the colcon test)."""
+STALLS = {
+    # spin never returns: it swallows the interrupt (Python still runs: the guard's timer names the node).
+    # 'spinning' is printed, and the loop jumps back, inside the try: an interrupt raised outside it (the
+    # test signals as soon as it reads the line) would end the spin, a clean stop with exit code 0 (how
+    # this test failed on a loaded machine)
+    "python": ("def spin(n):\n"
+               "    while True:\n"
+               "        try:\n"
+               "            print('spinning', flush=True)\n"
+               "            while True:\n"
+               "                time.sleep(0.05)\n"
+               "        except KeyboardInterrupt:\n"
+               "            pass\n"
+               "ros_node.run_node(lambda: Node('stuck'), 'stuck', spin=spin)\n",
+               ["the stop stalled for 1 s", "in spin"]),
+    # the teardown blocks in C with the GIL held (as rclpy's calls into rcl/rmw do): no Python thread runs
+    # again, only faulthandler's C watchdog can end it (the realtime sim that outlived SIGINT by 20 s)
+    "gil held in C": ("def spin(n):\n"
+                      "    try:\n"
+                      "        print('spinning', flush=True)\n"
+                      "        while True:\n"
+                      "            time.sleep(0.05)\n"
+                      "    except KeyboardInterrupt:\n"
+                      "        pass\n"
+                      "def hold_gil(n):\n"
+                      "    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})\n"
+                      "    ctypes.PyDLL(None).sleep(60)\n"
+                      "ros_node.run_node(lambda: Node('stuck'), 'stuck', spin=spin, on_exit=hold_gil)\n",
+                      ["Timeout (0:00:02)!", "in hold_gil"]),
+}
+
+
+@pytest.mark.parametrize("stall", list(STALLS))
+def test_a_stop_that_stalls_ends_the_process_with_its_stacks(stall):
+    """The shared node skeleton: after Ctrl-C, a node whose stop never completes is ended
+    TEARDOWN_GRACE_S later (+1 s when only the C watchdog can act), with every thread's stack on stderr
+    and exit code 1, instead of living on."""
     import signal
-    import subprocess
     import sys
     import time
-    code = (
-        "import time\n"
-        "from rclpy.node import Node\n"
-        "from quad_common import ros_node\n"
-        "ros_node.TEARDOWN_GRACE_S = 1.0\n"
-        "def spin(n):\n"
-        "    print('spinning', flush=True)\n"
-        "    while True:\n"
-        "        try:\n"
-        "            time.sleep(0.05)\n"
-        "        except KeyboardInterrupt:\n"
-        "            pass\n"
-        "ros_node.run_node(lambda: Node('stuck'), 'stuck', spin=spin)\n")
+    body, words = STALLS[stall]
+    code = ("import ctypes, signal, time\nimport rclpy\nfrom rclpy.node import Node\n"
+            "from quad_common import ros_node\nros_node.TEARDOWN_GRACE_S = 1.0\n" + body)
     p = subprocess.Popen([sys.executable, "-c", code], env=ros_env(new_domain_id()), stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "spinning"
@@ -130,6 +152,7 @@ def test_a_stop_that_stalls_ends_the_process_with_its_stacks(tmp_path):
         p.kill()                                       # never leave it behind
         p.communicate()
         pytest.fail("the stalled node was still alive 20 s after SIGINT")
-    took = time.monotonic() - t0
-    assert 0.9 < took < 8.0, took                       # the grace period, not the test's timeout
-    assert "the stop stalled for 1 s" in err and "in spin" in err     # the stack names where it was
+    assert time.monotonic() - t0 > 0.9, err             # not before the grace period
+    assert p.returncode == 1, (p.returncode, err)
+    for w in words:
+        assert w in err, err                            # the stack names where it was

@@ -197,9 +197,15 @@ TEARDOWN_GRACE_S = 10.0
 
 
 class _StallGuard:
-    """A stop that stalls (seen once in the colcon test: a realtime sim still up 20 s after SIGINT, not
-    reproduced in 12 tries since) must not keep the process alive: TEARDOWN_GRACE_S after the stop
-    began, the stacks of every thread go to stderr (for whoever finds it) and the process exits."""
+    """A stop that stalls must not keep the process alive: TEARDOWN_GRACE_S after the stop began, the
+    stacks of every thread go to stderr (for whoever finds it) and the process exits with code 1.
+
+    Seen once in the colcon test: a realtime sim still up 20 s after SIGINT. A guard made of Python
+    threads cannot end a process whose main thread is blocked in C with the GIL held (rclpy's teardown
+    calls into rcl/rmw/DDS without releasing it): no Python thread runs again, so it never fires
+    (test_ros_params: a node holding the GIL in libc sleep() outlived a Python timer by 20 s). So the
+    exit comes from faulthandler's watchdog, a C thread that needs no GIL; a Python timer 1 s earlier
+    only adds a line naming the node when Python can still run."""
 
     def __init__(self, name: str, context):
         self.name = name
@@ -216,6 +222,7 @@ class _StallGuard:
     def arm(self) -> None:
         with self._lock:
             if self._timer is None:
+                faulthandler.dump_traceback_later(TEARDOWN_GRACE_S + 1.0, exit=True, file=sys.stderr)
                 self._timer = threading.Timer(TEARDOWN_GRACE_S, self._fire)
                 self._timer.daemon = True
                 self._timer.start()
@@ -224,10 +231,11 @@ class _StallGuard:
         with self._lock:
             if self._timer is not None:
                 self._timer.cancel()
+                faulthandler.cancel_dump_traceback_later()
 
     def _fire(self) -> None:
-        print(f"{self.name}: the stop stalled for {TEARDOWN_GRACE_S:.0f} s; stacks follow, then exit",
+        print(f"{self.name}: the stop stalled for {TEARDOWN_GRACE_S:g} s; stacks follow, then exit",
               file=sys.stderr, flush=True)
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
         sys.stderr.flush()
-        os._exit(0)
+        os._exit(1)
