@@ -127,7 +127,7 @@ def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path
     # other gains: what would have been commanded differs, from the take-off on (the mission phases
     # are the recorded ones: the replay is open loop)
     gains = tmp_path / "gains.yaml"
-    gains.write_text("sosm_controller:\n  ros__parameters:\n    gains:\n      alpha: 12.0\n")
+    gains.write_text("sosm_controller:\n  ros__parameters:\n    gains:\n      alpha: 16.0\n")     # 12 flown
     r = subprocess.run(cli + ["--params", str(CONFIG / "controller_tracking_75hz.yaml"), str(gains),
                               "--out", str(tmp_path / "other")], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
