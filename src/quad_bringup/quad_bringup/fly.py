@@ -39,19 +39,18 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
     return env, lz
 
 
-# CPU priority (niceness) of the nodes. A lockstep flight is a batch job: deterministic at any speed and
-# taking all the CPU it can, so it yields to work with deadlines on the same host (a real-time flight, the
-# mission client that must keep up with simulated time). In real time the chain that closes the loop (the
-# sim as the world, controller, bridge, link) asks for priority where the host allows it (root or
-# CAP_SYS_NICE), and the recorder yields to it: it has queues, the chain has deadlines (PX4 runs its
-# logger at a low priority for the same reason).
-BATCH_NICE = 10
+# CPU priority (niceness) of the nodes, in real time: the chain that closes the loop (the sim as the world,
+# controller, bridge, link) asks for priority where the host allows it (root or CAP_SYS_NICE), and the
+# recorder yields to it: it has queues, the chain has deadlines (PX4 runs its logger at a low priority for
+# the same reason). A lockstep flight keeps the default: it has no deadline, and a niced lockstep sim on a
+# busy host lets its recorder fall behind and drop best-effort motion capture (seen: a 0.49 s hole).
 REALTIME_NICE = -10
+RECORDER_NICE = 10
 
 
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
     ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
-    nice = BATCH_NICE if lockstep else REALTIME_NICE
+    nice = 0 if lockstep else REALTIME_NICE
     return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), nice=nice),
             NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, nice=nice)]
 
@@ -175,7 +174,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if record:      # first, so that it sees the other nodes' topics appear
             group.start(NodeSpec("recorder", "quad_recorder", recorder_files,
                                  {"bag_path": str(bag_dir), "use_sim_time": "true" if lockstep else "false",
-                                  **(recorder_overrides or {})}, nice=BATCH_NICE))
+                                  **(recorder_overrides or {})}, nice=0 if lockstep else RECORDER_NICE))
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
