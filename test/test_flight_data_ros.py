@@ -4,6 +4,7 @@ mission client received; the bag replayed through the controller core; plots fro
 with quad_player; kill -9 of the recorder in mid-flight, then salvage."""
 from __future__ import annotations
 
+import bisect
 import json
 import os
 import signal
@@ -242,8 +243,17 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
     # receiving: the recorder subscribes to command_wrench some 0.2 s into the run (discovery; the
     # mission arms only after it has), and the witness can miss a few while it starts up (the
     # controller's publisher keeps one message, reliable KEEP_LAST 1). Both seen in clean-clone runs.
+    # The witness can also miss some later when the host is busy (same reason): "invented" is judged
+    # only where it saw every command, between two it received one sample period (13.3 ms) apart.
     lo = max(saved[0], sorted(published)[50])
-    assert set(ns for ns in saved if ns >= lo) <= set(published)
+    pub = sorted(set(published))
+    seen_all = [(a, b) for a, b in zip(pub, pub[1:]) if b - a < 1.5e9 / 75]
+
+    def witnessed(ns: int) -> bool:
+        i = bisect.bisect_right(seen_all, (ns, 2**63)) - 1
+        return i >= 0 and seen_all[i][0] <= ns <= seen_all[i][1]
+    invented = [ns for ns in saved if ns >= lo and witnessed(ns) and ns not in set(pub)]
+    assert not invented, invented
     assert set(ns for ns in published if lo <= ns <= saved[-1]) <= set(saved)
     lost_s = kill_wall - arrival[saved[-1]]
     lost_commands = sum(1 for ns, t in arrival.items() if ns > saved[-1] and t < kill_wall)

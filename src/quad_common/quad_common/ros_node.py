@@ -37,6 +37,10 @@ T = TypeVar("T")
 MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
                        durability=DurabilityPolicy.VOLATILE)            # as vrpn_mocap: newest pose only
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+# The controller's publisher keeps the last 10 for a reader that falls behind (the recorder, on a busy host,
+# lost commands with depth 1: the next one replaced them before it took them); a reader of depth 1 (the
+# bridge) still takes only the newest.
+COMMAND_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def latched_qos(depth: int = 1) -> QoSProfile:

@@ -31,7 +31,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.ros_node import (COMMAND_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
+from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    run_node, set_stamp, stamp_to_s)
 
 from .flight_core import Command, ControllerParams, FlightCore
@@ -60,7 +60,7 @@ class ControllerNode(Node):
             self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
         self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
-        self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_QOS)
+        self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_PUB_QOS)
         self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
