@@ -155,6 +155,11 @@ def test_plots_come_from_the_bag(flight, tmp_path):
     assert m["mocap"]["samples"] == len(msgs["/vrpn_mocap/quad/pose"]) and m["mocap"]["dropouts"] == 0
     assert m["mocap"]["rate_hz"] == pytest.approx(75.0, abs=0.5)
     assert m["tracking"]["rms_m"] < 0.5 and "FLYING" in m["states"]
+    # quadplot alone: t = 0 at the first arm the controller accepted (its request log), where the
+    # flight-state line ARMED then sits (same clock; the state is logged as it is published)
+    assert m["time_origin"] == "the controller's first accepted arm request"
+    assert min(abs(t) for t in m["figures"]["position.png"]["marks_s"]) < 0.05
+    assert m["figures"]["position.png"]["t_min_s"] < 0.0          # recorded from before arming
     assert "tracking while FLYING" in (out / "summary.md").read_text()
 
 

@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
@@ -175,14 +176,31 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         probe.node.create_subscription(PoseStamped, "/vrpn_mocap/quad/pose", echo, BEST_EFFORT)
         poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
         state = probe.sub(String, "/flight_state", LATCHED)
+        counted: dict[str, int] = {}
+
+        def on_diag(m):
+            for st in m.status:
+                if st.name.startswith("sosm_controller"):
+                    counted.update({kv.key[9:]: int(kv.value) for kv in st.values if kv.key.startswith("rejected_")})
+        probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+
+        def confirmed(kind: str) -> bool:
+            if kind == "repeated_stamp":
+                return counted.get("repeated_stamp", 0) + counted.get("stale_stamp", 0) >= 2
+            return counted.get(kind, 0) >= 1
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
         probe.spin(2.0)
-        for k in range(40):
+        # Each kind is sent until the controller's /diagnostics has counted one: the controller takes the
+        # newest pose only (best effort, depth 1, as vrpn_mocap), so on a busy host a copy that lands
+        # just before the sim's next pose is replaced unseen ("nearly all arrive" held only on an idle one)
+        for k in range(1000):
             probe.spin(0.05)
-            if not poses:
+            if state[-1].data != "FLYING" or (k >= 40 and all(confirmed(x) for x in sent)):
+                break
+            kind = list(sent)[k % 5]
+            if not poses or (k >= 40 and confirmed(kind)):
                 continue
             good = poses[-1]
-            kind = list(sent)[k % 5]
             m = PoseStamped()
             m.header.frame_id = "world"
             m.header.stamp = good.header.stamp

@@ -39,21 +39,18 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
     return env, lz
 
 
-# CPU priority (niceness) of the nodes. In real time the chain that closes the loop (the sim as the world,
+# CPU priority (niceness) of the nodes in real time: the chain that closes the loop (the sim as the world,
 # controller, bridge, link) asks for priority where the host allows it (root or CAP_SYS_NICE), and the
 # recorder yields to it: it has queues, the chain has deadlines (PX4 runs its logger at a low priority for
-# the same reason). In lockstep it is the other way round: the sim and the controller produce as fast as
-# they can and are deterministic at any speed, while the recorder and the mission client, outside the
-# lockstep loop, must keep up or lose data (seen on a busy host: the recorder 1.6 s behind, then a 0.43 s
-# hole in every topic of the bag); so the lockstep pair yields to them.
+# the same reason). Lockstep flights keep the default (docs/design.md, "CPU priority": niced either way,
+# something outside the lockstep loop fell behind on a busy host).
 REALTIME_NICE = -10
 RECORDER_NICE = 10
-LOCKSTEP_NICE = 5
 
 
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
     ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
-    nice = LOCKSTEP_NICE if lockstep else REALTIME_NICE
+    nice = 0 if lockstep else REALTIME_NICE
     return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), nice=nice),
             NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, nice=nice)]
 

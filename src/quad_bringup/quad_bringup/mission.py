@@ -138,7 +138,7 @@ class Mission:
         if not ok and self.failed is None:
             self.failed = f"{action.kind} refused: {reason}"
 
-    def _crashed(self, now: float, state: str, q_enu_flu) -> str | None:
+    def _crashed(self, state: str, q_enu_flu) -> str | None:
         if state == "EMERGENCY":
             return "the controller is in EMERGENCY"
         if self._stage in _AIRBORNE_STAGES and state == "DISARMED":
@@ -163,7 +163,7 @@ class Mission:
         if ph is not None and ph.ref is not None and ph.start_s <= t_truth and t_truth > self._last_sample_t:
             ph.samples.append((t_truth, math.dist(ph.ref(t_truth - ph.start_s), pos_enu)))
             self._last_sample_t = t_truth
-        why = self._crashed(now, state, q_enu_flu)
+        why = self._crashed(state, q_enu_flu)
         if why is not None:
             name = ph.name if ph is not None else "arm"
             self.crash = {"t_s": now, "phase": name, "reason": why}

@@ -23,7 +23,7 @@ from typing import Any, Generic, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -170,9 +170,17 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
     # context down, without Python's on_shutdown callbacks: a watcher thread sees it) or when the
     # spin returns, whichever comes first; a stall anywhere after that ends the process.
     stall = _StallGuard(name, rclpy.get_default_context())
+    # The default executor exists before the node does: a node announces itself in its constructor (the
+    # controller's latched flight state), so a Ctrl-C can come right after it, and one landing inside an
+    # executor's constructor leaves a half-built executor whose __del__ prints a traceback (colcon test).
+    executor = None if spin is not None else SingleThreadedExecutor()
     try:
         node = factory()
-        (spin or rclpy.spin)(node)
+        if spin is not None:
+            spin(node)
+        else:
+            executor.add_node(node)
+            executor.spin()
     except config_errors as e:
         print(f"{name}: {e}", file=sys.stderr)
         return 2
@@ -185,6 +193,8 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
         # ("context is not valid") from the wait set instead of ExternalShutdownException. A clean stop.
     finally:
         stall.arm()
+        if executor is not None and node is not None:
+            executor.remove_node(node)      # as rclpy.spin does: a node held by a wait set cannot be destroyed
         if node is not None:
             if on_exit is not None:
                 try:

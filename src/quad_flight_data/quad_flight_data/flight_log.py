@@ -11,6 +11,7 @@ give empty arrays (a real flight has no ground truth; a sim flight has no bridge
 """
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass, field
@@ -45,7 +46,7 @@ class FlightLog:
     transitions: list[tuple[float, str]] = field(default_factory=list)
     topics: dict[str, int] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
-    origin: str = "the first message"   # what t = 0 is
+    origin: str = "the bag's first message"   # what t = 0 is
     start_s: float = 0.0                # the bag's first and last message on that time axis
     end_s: float | None = None
 
@@ -80,7 +81,6 @@ def _num(kv: dict, key: str) -> float:
 
 def _first_arm_s(bag: Bag, topic: str) -> float | None:
     """``t`` [s] of the first accepted arm in the controller's request log (request_log.py)."""
-    import json
     for _, _, m in bag.decoded([topic]):
         try:
             d = json.loads(m.data)
@@ -97,9 +97,9 @@ def load(bag: Bag, origin_s: float | None = None, origin: str = "the arm request
     names = list(bag.topics)
     bodies = sorted({m.group(1) for t in names if (m := re.fullmatch(r"/vrpn_mocap/([^/]+)/pose", t))})
     rb = bodies[0] if bodies else None
-    ctrl_ = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/reference")), "/sosm_controller")
-    if origin_s is None and f"{ctrl_}/requests" in bag.topics:
-        origin_s = _first_arm_s(bag, f"{ctrl_}/requests")
+    ctrl = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/reference")), "/sosm_controller")
+    if origin_s is None and f"{ctrl}/requests" in bag.topics:
+        origin_s = _first_arm_s(bag, f"{ctrl}/requests")
         origin = "the controller's first accepted arm request"
     if origin_s is None:
         origin = "the bag's first message"
@@ -110,7 +110,6 @@ def load(bag: Bag, origin_s: float | None = None, origin: str = "the arm request
         warnings.append(f"several rigid bodies {bodies}: plotting {rb}")
     odom_topic = next((t for t in names if t.endswith("/odom") and bag.topics[t].msgtype == "nav_msgs/msg/Odometry"),
                       None)
-    ctrl = ctrl_
     bridge = next((t.rsplit("/", 1)[0] for t in names if t.endswith("/pulses")), "/quad_bridge")
     want = {f"/vrpn_mocap/{rb}/pose": "mocap", odom_topic: "odom", f"{ctrl}/reference": "ref",
             "/command_wrench": "cmd", f"{ctrl}/sigma": "sigma", f"{ctrl}/s_q": "s_q",
