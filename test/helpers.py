@@ -39,9 +39,10 @@ def check_time_base(out: pathlib.Path) -> dict:
     stamps: dict[str, list[float]] = {}
     for f in sorted(pathlib.Path(s["bag"]).glob("*.mcap")):
         with open(f, "rb") as fh:
-            for _, ch, _, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+            for _, ch, msg, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
                     topics=["/command_pose", "/command_trajectory", "/command_wrench"]):
-                stamps.setdefault(ch.topic, []).append(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 - t0)
+                ns = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec or msg.log_time   # unstamped: log
+                stamps.setdefault(ch.topic, []).append(ns * 1e-9 - t0)                     # time, as the figures
     setpoints = [n for n in ph if n.startswith("waypoint_")] + ["to_circle"]
     assert len(stamps["/command_pose"]) == len(setpoints), stamps["/command_pose"]
     for name, t in zip(setpoints, stamps["/command_pose"]):
