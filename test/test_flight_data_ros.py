@@ -7,6 +7,7 @@ from __future__ import annotations
 import bisect
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -109,7 +110,7 @@ def test_the_recorded_bag_holds_what_was_published(flight):
                                               m.wrench.torque.z) for _, m in msgs["/command_wrench"]}
     first = min(bag_cmd)
     seen = [(round(c[0] * 1e9), tuple(c[1:])) for c in rec["cmd"] if round(c[0] * 1e9) >= first]
-    assert len(seen) > 3000
+    assert len(seen) > 0.5 * len(bag_cmd) > 1500     # a busy mission client misses some (KEEP_LAST)
     assert all(bag_cmd.get(ns) == v for ns, v in seen)
     # the flight's own summary came from this bag
     s = json.loads((flight / "summary.json").read_text())
@@ -193,7 +194,7 @@ def test_timed_replay_keeps_order_and_spacing(flight):
         player.send_signal(signal.SIGINT)
         log = player.communicate(timeout=20)[0]
         probe.close()
-    assert "  0 %: 0.0 of " in log and "messages played" in log        # it says how far it is
+    assert re.search(r" 0 %: [0-9.]+ of [0-9.]+ s of the bag, 1 messages played", log), log   # how far it is
     got = [stamp_to_ns(m.header.stamp) for m in got_cmd[:len(want)]]
     assert got == [s for _, s in want]                       # every message, in the recorded order
     # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time, so

@@ -140,9 +140,14 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
                 if "-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
                     times.setdefault(stage, ts)
         p = ctrl_params().supervisor
-        for stage, limit in (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s),
-                             ("MOTORS_OFF", p.motors_off_after_s)):
-            assert times[stage] - last == pytest.approx(limit, abs=0.01 + 1 / 75 + 1e-3), (stage, times, last)
+        # Never early, and in order. How late: a watchdog tick runs when the controller gets the CPU, and
+        # during the outage the sim does not wait for it (it pumps 2 ms a sample period), so on a busy
+        # host a tick can land 40 ms of simulated time late (seen: LEVEL_HOLD at 0.141 s). The exact ages
+        # (± one watchdog period and one sample period) are the core's, pinned in test_flight_core.
+        limits = (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s), ("MOTORS_OFF", p.motors_off_after_s))
+        for stage, limit in limits:
+            assert times[stage] - last >= limit - 1 / 75 - 1e-3, (stage, times, last)
+        assert times["LEVEL_HOLD"] < times["DESCEND"] < times["MOTORS_OFF"], times
         z = odom[-1].pose.pose.position
         assert abs(z.z) < 1e-6 and math.hypot(z.x, z.y) < 1.0
         assert max(motors[-1].effort) < 1e-3
