@@ -195,8 +195,13 @@ def test_timed_replay_keeps_order_and_spacing(flight):
         log = player.communicate(timeout=20)[0]
         probe.close()
     assert re.search(r" 0 %: [0-9.]+ of [0-9.]+ s of the bag, 1 messages played", log), log   # how far it is
-    got = [stamp_to_ns(m.header.stamp) for m in got_cmd[:len(want)]]
-    assert got == [s for _, s in want]                       # every message, in the recorded order
+    # every message, in the recorded order, from the first this subscriber got: it matches the player's
+    # publisher during start_delay_s (2 s), and on a busy host discovery can take longer than that
+    got = [stamp_to_ns(m.header.stamp) for m in got_cmd]
+    k0 = [s for _, s in want].index(got[0])
+    assert k0 < 100, k0
+    want = want[k0:]
+    assert got[:len(want)] == [s for _, s in want]
     # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time, so
     # the arrivals follow the schedule with slope 1 (rate 1 would give 2, rate 4 0.5); a busy host only
     # delays some of them, which cannot bring the slope below 1 and must not double it. How closely they
