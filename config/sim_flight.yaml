@@ -38,6 +38,9 @@ quad_sim:
       stamps: driver              # driver: its clock at publication (default) | server: use_vrpn_timestamps
       server_clock_offset_s: 0.0  # stamps: server: the mocap PC's clock minus this computer's
       seed: 1
+    allow_network_discovery: false  # the sim impersonates vrpn_mocap: it starts only with discovery on this
+                                    # host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST), never on domain 0 or on
+                                    # a domain a real flight holds (docs/design.md, "Isolation")
     actuator_input: wrench        # wrench: command_wrench -> the vehicle's mixer | mavlink: the PWM stage (HIL)
     # Onboard PWM stage (actuator_input: mavlink): the firmware of firmware/pwm_stage on a simulated board.
     # stage: the firmware's own parameters (ids, signing and baud come from stage_link below);

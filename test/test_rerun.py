@@ -58,11 +58,11 @@ def fly(tmp_path: Path) -> tuple[Path, dict[int, tuple]]:
     stamps: dict[float, int] = {}          # the node's _remember: float stamp -> exact ns
     bag = tmp_path / "bag"
     w = BagWriter(bag)
-    topics = {"/vrpn_mocap/quad/pose": ("geometry_msgs/msg/PoseStamped", qos(False, False, 5)),
-              "/vrpn_mocap/quad/twist": ("geometry_msgs/msg/TwistStamped", qos(False, False, 5)),
-              "/command_wrench": ("geometry_msgs/msg/WrenchStamped", qos(True, False, 1)),
-              "/sosm_controller/requests": ("std_msgs/msg/String", qos(True, True, 100)),
-              "/sosm_controller/input_log": ("std_msgs/msg/String", qos(True, True, 100))}
+    topics = {"/vrpn_mocap/quad/pose": ("geometry_msgs/msg/PoseStamped", qos(False, False)),
+              "/vrpn_mocap/quad/twist": ("geometry_msgs/msg/TwistStamped", qos(False, False)),
+              "/command_wrench": ("geometry_msgs/msg/WrenchStamped", qos(True, False)),
+              "/sosm_controller/requests": ("std_msgs/msg/String", qos(True, True)),
+              "/sosm_controller/input_log": ("std_msgs/msg/String", qos(True, True))}
     for name, (typ, q) in topics.items():
         w.add_topic(name, typ, [q])
 

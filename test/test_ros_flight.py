@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
@@ -140,9 +141,14 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
                 if "-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
                     times.setdefault(stage, ts)
         p = ctrl_params().supervisor
-        for stage, limit in (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s),
-                             ("MOTORS_OFF", p.motors_off_after_s)):
-            assert times[stage] - last == pytest.approx(limit, abs=0.01 + 1 / 75 + 1e-3), (stage, times, last)
+        # Never early, and in order. How late: a watchdog tick runs when the controller gets the CPU, and
+        # during the outage the sim does not wait for it (it pumps 2 ms a sample period), so on a busy
+        # host a tick can land 40 ms of simulated time late (seen: LEVEL_HOLD at 0.141 s). The exact ages
+        # (± one watchdog period and one sample period) are the core's, pinned in test_flight_core.
+        limits = (("LEVEL_HOLD", p.level_after_s), ("DESCEND", p.descend_after_s), ("MOTORS_OFF", p.motors_off_after_s))
+        for stage, limit in limits:
+            assert times[stage] - last >= limit - 1 / 75 - 1e-3, (stage, times, last)
+        assert times["LEVEL_HOLD"] < times["DESCEND"] < times["MOTORS_OFF"], times
         z = odom[-1].pose.pose.position
         assert abs(z.z) < 1e-6 and math.hypot(z.x, z.y) < 1.0
         assert max(motors[-1].effort) < 1e-3
@@ -184,14 +190,31 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         probe.node.create_subscription(PoseStamped, "/vrpn_mocap/quad/pose", echo, BEST_EFFORT)
         poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
         state = probe.sub(String, "/flight_state", LATCHED)
+        counted: dict[str, int] = {}
+
+        def on_diag(m):
+            for st in m.status:
+                if st.name.startswith("sosm_controller"):
+                    counted.update({kv.key[9:]: int(kv.value) for kv in st.values if kv.key.startswith("rejected_")})
+        probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+
+        def confirmed(kind: str) -> bool:
+            if kind == "repeated_stamp":
+                return counted.get("repeated_stamp", 0) + counted.get("stale_stamp", 0) >= 2
+            return counted.get(kind, 0) >= 1
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
         probe.spin(2.0)
-        for k in range(48):
+        # Each kind is sent until the controller's /diagnostics has counted one: the controller takes the
+        # newest pose only (best effort, depth 1, as vrpn_mocap), so on a busy host a copy that lands
+        # just before the sim's next pose is replaced unseen ("nearly all arrive" held only on an idle one)
+        for k in range(1000):
             probe.spin(0.05)
-            if not poses:
+            if state[-1].data != "FLYING" or (k >= 40 and all(confirmed(x) for x in sent)):
+                break
+            kind = list(sent)[k % len(sent)]
+            if not poses or (k >= 40 and confirmed(kind)):
                 continue
             good = poses[-1]
-            kind = list(sent)[k % len(sent)]
             m = PoseStamped()
             m.header.frame_id = "world"
             m.header.stamp = good.header.stamp

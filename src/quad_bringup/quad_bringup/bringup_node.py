@@ -135,7 +135,9 @@ class MissionNode(Node):
         self.pub_pose = self.create_publisher(PoseStamped, "command_pose", 10)
         self.pub_traj = self.create_publisher(MultiDOFJointTrajectory, "command_trajectory", 10)
         self.state = "UNKNOWN"
-        self.truth = None
+        self.truth = None                   # ground truth: position (ENU), attitude, stamp
+        self.truth_q = None
+        self.truth_t = None
         self.last_mocap_t = -math.inf       # stamp of the newest pose seen on the mocap topic
         self.last_mocap_rx = -math.inf      # and when it arrived here (its stamp may be on the mocap PC's clock)
         self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
@@ -166,8 +168,8 @@ class MissionNode(Node):
 
     def _on_odom(self, m: Odometry) -> None:
         p, q = m.pose.pose.position, m.pose.pose.orientation
-        self.truth = (p.x, p.y, p.z)
-        self.rec["odom"].append((stamp_to_s(m.header.stamp), p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+        self.truth, self.truth_q, self.truth_t = (p.x, p.y, p.z), (q.w, q.x, q.y, q.z), stamp_to_s(m.header.stamp)
+        self.rec["odom"].append((self.truth_t, p.x, p.y, p.z, q.w, q.x, q.y, q.z))
 
     def _on_transition(self, m: String) -> None:
         self.transitions.append(m.data)
@@ -228,7 +230,9 @@ class MissionNode(Node):
         return f"controller not ready after {timeout_s} s (services missing: {missing or 'none'}, " \
                f"flight state {self.state}, recorder lacks {self.recorder_missing(recorder_topics) or 'nothing'})"
 
-    def execute(self, a: Action) -> None:
+    def execute(self, a: Action, now_s: float) -> None:
+        """Setpoints are stamped ``now_s``, the moment the mission began their phase (a trajectory starts
+        at its stamp: the mission's reference and the controller's then share their t = 0)."""
         if a.kind in SERVICES:
             fut = self.clients_[a.kind].call_async(Trigger.Request())
             self.pending += 1
@@ -240,14 +244,14 @@ class MissionNode(Node):
             fut.add_done_callback(done)
         elif a.kind == "pose":
             m = PoseStamped()
-            m.header.stamp = self.get_clock().now().to_msg()
+            set_stamp(m.header.stamp, now_s)
             m.header.frame_id = "world"
             m.pose.position.x, m.pose.position.y, m.pose.position.z = a.pos_enu
             m.pose.orientation.w = 1.0
             self.pub_pose.publish(m)
         elif a.kind == "trajectory":
             m = MultiDOFJointTrajectory()
-            m.header.stamp = self.get_clock().now().to_msg()
+            set_stamp(m.header.stamp, now_s)
             m.header.frame_id = "world"
             m.joint_names = ["base_link"]
             for t, p, v in zip(a.times_s, a.points_enu, a.vels_enu):
@@ -281,8 +285,9 @@ class MissionNode(Node):
             # here is not enough: its own subscription may not be matched yet).
             # Stamps compared with stamps, arrival with the clock: the stamps may be the mocap PC's.
             mocap_ok = self.last_mocap_t - self.last_command_t < 0.1 and now - self.last_mocap_rx < 0.1
-            for a in self.mission.step(now, self.state, self.truth, mocap_ok, *self.vehicle_ready()):
-                self.execute(a)
+            for a in self.mission.step(now, self.state, self.truth, mocap_ok, *self.vehicle_ready(),
+                                       q_enu_flu=self.truth_q, truth_t=self.truth_t):
+                self.execute(a, now)
             if progress is not None and self.mission.phases and self.mission.phases[-1].name != phase:
                 phase = self.mission.phases[-1].name
                 progress(now, phase)

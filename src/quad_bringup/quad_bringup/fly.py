@@ -39,10 +39,20 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
     return env, lz
 
 
+# CPU priority (niceness) of the nodes in real time: the chain that closes the loop (the sim as the world,
+# controller, bridge, link) asks for priority where the host allows it (root or CAP_SYS_NICE), and the
+# recorder yields to it: it has queues, the chain has deadlines (PX4 runs its logger at a low priority for
+# the same reason). Lockstep flights keep the default (docs/design.md, "CPU priority": niced either way,
+# something outside the lockstep loop fell behind on a busy host).
+REALTIME_NICE = -10
+RECORDER_NICE = 10
+
+
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
     ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
-    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {})),
-            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params)]
+    nice = 0 if lockstep else REALTIME_NICE
+    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), nice=nice),
+            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, nice=nice)]
 
 
 def free_udp_port() -> int:
@@ -87,14 +97,15 @@ def start_hil(group: ProcessGroup, out: Path, hil: HilSpec, key_file: Path) -> t
         if hil.shaper:
             pa, pb = free_udp_port(), free_udp_port()
             group.start_argv("shaper", [executable("quad_link_shaper"), "udp", "--a-port", str(pa), "--b-port", str(pb),
-                                        "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args])
+                                        "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args],
+                             nice=REALTIME_NICE)
             bridge["link.udp_remote"] = f"127.0.0.1:{pa}"
         else:
             bridge["link.udp_remote"] = f"127.0.0.1:{p_stage}"
     else:
         a, b = out / "tty_bridge", out / "tty_vehicle"
         group.start_argv("shaper", [executable("quad_link_shaper"), "pty", "--link-a", str(a), "--link-b", str(b),
-                                    "--ready-file", str(ready), *shaper_args])
+                                    "--ready-file", str(ready), *shaper_args], nice=REALTIME_NICE)
         bridge.update({"link.transport": "serial", "link.serial_device": str(a), "link.baud": str(hil.baud)})
         stage.update({"stage_link.transport": "serial", "stage_link.serial_device": str(b),
                       "stage_link.baud": str(hil.baud)})
@@ -113,7 +124,11 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         record: bool = True, recorder_files=None, recorder_overrides=None) -> dict:
     """``on_flying(group, node)``: called once when the controller reports FLYING (tests inject faults).
     ``record``: every topic into ``out/bag`` (quad_recorder, config/recorder.yaml); the plots then
-    come from that bag."""
+    come from that bag.
+
+    One time base for summary.json, the printed table and every figure: seconds after the mission's
+    arm request, on the flight's clock (simulated in lockstep, ROS time in real time), whose value at
+    the arm request is ``t0_s``. recording.json keeps the stamps as received (that clock)."""
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / "bag"
     if record and bag_dir.exists():
@@ -165,7 +180,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if record:      # first, so that it sees the other nodes' topics appear
             group.start(NodeSpec("recorder", "quad_recorder", recorder_files,
                                  {"bag_path": str(bag_dir), "use_sim_time": "true" if lockstep else "false",
-                                  **(recorder_overrides or {})}))
+                                  **(recorder_overrides or {})}, nice=0 if lockstep else RECORDER_NICE))
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
@@ -173,7 +188,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
         if hil is not None:
-            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over))
+            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over, nice=REALTIME_NICE))
         from .bringup_node import MissionNode, ros_init   # after the environment is set: the domain is read at init
         ros_init()
         ros_started = True
@@ -237,7 +252,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     wall = time.monotonic() - wall0
     s = mission.summary()
     sim_t = s["duration_s"] if s["phases"] else 0.0
-    s.update(wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
+    s.update(time_base=f"s after the arm request, t0_s on the {'simulated clock (/clock)' if lockstep else 'ROS clock'}",
+             wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
              sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
     s["plots"] = _plots(out, bag_dir if record else None, rec, s)
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
@@ -267,28 +283,33 @@ def _plots(out: Path, bag_dir: Path | None, rec: dict, s: dict) -> list[str]:
             except BagError as e:
                 s["recorder_failure"] = {"exit_code": code, "salvage_error": str(e)}
                 bag_dir = None
+    t0 = s["t0_s"] if s["phases"] else None
     if bag_dir is not None:
         try:
             from quad_flight_data.cli import plot_bag
-            s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True)
+            s["bag_summary"] = plot_bag(bag_dir, out, s["phases"], quiet=True, origin_s=t0)
+            s["figures"] = s["bag_summary"].pop("figures")
             return sorted(p.name for p in out.glob("*.png"))
         except BagError as e:
             s["bag_error"] = str(e)
             _say(f"[fly] the bag cannot be read ({e}); plots from the mission client instead")
-    log = flight_log.from_mission_record(rec)
-    return [p.name for p in plots.figures(log, out, s["phases"])]
+    log = flight_log.from_mission_record(rec, t0)
+    s["figures"] = {}
+    return [p.name for p in plots.figures(log, out, s["phases"], s["figures"])]
 
 
 def print_summary(s: dict) -> None:
-    print(f"mission: {s['result']}" + (f" ({s['reason']})" if s["reason"] else ""))
-    print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}")
-    t0 = s["phases"][0]["start_s"] if s["phases"] else 0.0
+    """The table of summary.json's own numbers (start: s after the arm request) and each criterion."""
+    print(f"mission: {s['result']}")
+    print(f"{'phase':<12} {'start [s]':>9} {'dur [s]':>8} {'RMS [m]':>8} {'max [m]':>8} {'final [m]':>9}  criterion")
     for ph in s["phases"]:
-        ph = dict(ph, start_s=ph["start_s"] - t0)
+        crit = f"{'ok' if ph['ok'] else 'FAILED'}: {ph['criterion']}" + (f" ({ph['detail']})" if ph["detail"] else "")
         if "rms_m" in ph:
             print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {ph['rms_m']:8.3f} "
-                  f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}")
+                  f"{ph['max_m']:8.3f} {ph['final_m']:9.3f}  {crit}")
         else:
-            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f}")
+            print(f"{ph['name']:<12} {ph['start_s']:9.2f} {ph['duration_s']:8.2f} {'':8} {'':8} {'':9}  {crit}")
+    for f in s.get("failed", []):
+        print(f"failed: {f['phase']}: {f['criterion']}: {f['detail']}")
     print(f"{s['duration_s']:.1f} s simulated in {s['wall_s']:.1f} s wall ({s['sim_s_per_wall_s']:.1f}x), "
           f"sim {s['sim_mode']}")

@@ -25,7 +25,7 @@ from typing import Any, Generic, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -42,6 +42,10 @@ T = TypeVar("T")
 MOCAP_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=5,
                        durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+# The controller's publisher keeps the last 10 for a reader that falls behind (the recorder, on a busy host,
+# lost commands with depth 1: the next one replaced them before it took them); a reader of depth 1 (the
+# bridge) still takes only the newest.
+COMMAND_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def latched_qos(depth: int = 1) -> QoSProfile:
@@ -256,9 +260,17 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
     # context down, without Python's on_shutdown callbacks: a watcher thread sees it) or when the
     # spin returns, whichever comes first; a stall anywhere after that ends the process.
     stall = _StallGuard(name, rclpy.get_default_context())
+    # The default executor exists before the node does: a node announces itself in its constructor (the
+    # controller's latched flight state), so a Ctrl-C can come right after it, and one landing inside an
+    # executor's constructor leaves a half-built executor whose __del__ prints a traceback (colcon test).
+    executor = None if spin is not None else SingleThreadedExecutor()
     try:
         node = factory()
-        (spin or rclpy.spin)(node)
+        if spin is not None:
+            spin(node)
+        else:
+            executor.add_node(node)
+            executor.spin()
     except config_errors as e:
         print(f"{name}: {e}", file=sys.stderr)
         return 2
@@ -271,6 +283,8 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
         # ("context is not valid") from the wait set instead of ExternalShutdownException. A clean stop.
     finally:
         stall.arm()
+        if executor is not None and node is not None:
+            executor.remove_node(node)      # as rclpy.spin does: a node held by a wait set cannot be destroyed
         if node is not None:
             if on_exit is not None:
                 try:
@@ -287,9 +301,15 @@ TEARDOWN_GRACE_S = 10.0
 
 
 class _StallGuard:
-    """A stop that stalls (seen once in the colcon test: a realtime sim still up 20 s after SIGINT, not
-    reproduced in 12 tries since) must not keep the process alive: TEARDOWN_GRACE_S after the stop
-    began, the stacks of every thread go to stderr (for whoever finds it) and the process exits."""
+    """A stop that stalls must not keep the process alive: TEARDOWN_GRACE_S after the stop began, the
+    stacks of every thread go to stderr (for whoever finds it) and the process exits with code 1.
+
+    Seen once in the colcon test: a realtime sim still up 20 s after SIGINT. A guard made of Python
+    threads cannot end a process whose main thread is blocked in C with the GIL held (rclpy's teardown
+    calls into rcl/rmw/DDS without releasing it): no Python thread runs again, so it never fires
+    (test_ros_params: a node holding the GIL in libc sleep() outlived a Python timer by 20 s). So the
+    exit comes from faulthandler's watchdog, a C thread that needs no GIL; a Python timer 1 s earlier
+    only adds a line naming the node when Python can still run."""
 
     def __init__(self, name: str, context):
         self.name = name
@@ -306,6 +326,7 @@ class _StallGuard:
     def arm(self) -> None:
         with self._lock:
             if self._timer is None:
+                faulthandler.dump_traceback_later(TEARDOWN_GRACE_S + 1.0, exit=True, file=sys.stderr)
                 self._timer = threading.Timer(TEARDOWN_GRACE_S, self._fire)
                 self._timer.daemon = True
                 self._timer.start()
@@ -314,10 +335,11 @@ class _StallGuard:
         with self._lock:
             if self._timer is not None:
                 self._timer.cancel()
+                faulthandler.cancel_dump_traceback_later()
 
     def _fire(self) -> None:
-        print(f"{self.name}: the stop stalled for {TEARDOWN_GRACE_S:.0f} s; stacks follow, then exit",
+        print(f"{self.name}: the stop stalled for {TEARDOWN_GRACE_S:g} s; stacks follow, then exit",
               file=sys.stderr, flush=True)
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
         sys.stderr.flush()
-        os._exit(0)
+        os._exit(1)
