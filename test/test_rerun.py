@@ -157,7 +157,7 @@ def test_the_input_log_makes_the_replay_exact_where_derived_times_are_not(tmp_pa
         src = Bag(bag)
         keep = [n for n in src.topics if n != "/sosm_controller/input_log"]
         for name in keep:
-            w.add_topic(name, src.topics[name].msgtype, [qos(True, True, 1)])
+            w.add_topic(name, src.topics[name].msgtype, [qos(True, True)])
         for topic, t_ns, data in src.messages(keep):
             w.write(topic, t_ns, data)
     old = rerun(Bag(stripped), PARAMS)
