@@ -7,6 +7,9 @@ quad_bridge:
     ack_timeout_s: 0.2
     ack_retries: 10
     vehicle_state_period_s: 0.1   # vehicle_state (for the controller's interlocks): 10 Hz and on every change
+    timesync_period_s: 1.0        # the link's round trip: one TIMESYNC a second (60 B: 1 % of 57 600 baud)
+    timesync_timeout_s: 1.0       # unanswered within this: lost
+    timesync_window: 60           # RTT median/p95 and loss over the last 60 requests (a minute)
     actuator_torque_max_nm: [0.5, 0.5, 0.1]
     actuator_thrust_max_n: 12.42
     mixer:

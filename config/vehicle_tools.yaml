@@ -1,4 +1,4 @@
-# Settings of the vehicle bench tools (`quadfly calibrate thrust`, `quadfly motor-test`).
+# Settings of the vehicle bench tools (`quadfly calibrate thrust`, `quadfly motor-test`, `quadfly link probe`).
 quadfly_calibrate:
   ros__parameters:
     zero_thrust_n: 0.01          # the stand's noise floor: readings at or below are "no thrust"
@@ -14,3 +14,11 @@ quadfly_motor_test:
     frame_rate_hz: 50.0
     pause_s: 1.0
     heartbeat_timeout_s: 5.0
+quadfly_link_probe:
+  ros__parameters:
+    count: 100                   # TIMESYNC exchanges
+    interval_s: 0.1              # 120 B per exchange: 2 % of 57 600 baud at 10 Hz
+    timeout_s: 1.0               # unanswered within this: lost
+    mocap_latency_s: 0.01        # the motion capture's own latency (its server's figure)
+    motor_lag_s: 0.03            # motor time constant for the gains check line (docs/flight-gains.md)
+    rate_hz: 75.0                # controller rate = motion-capture rate

@@ -396,7 +396,7 @@ def test_kill_sends_minimum_pulses_then_disarm_and_stays_latched_until_disarmed_
     # the DISARM is retried until acknowledged, each time after minimum pulses
     b.tick(t + BP.ack_timeout_s + 0.01)
     msgs = p.vehicle_msgs()
-    types = [m.get_type() for m in msgs if m.get_type() != "HEARTBEAT"]
+    types = [m.get_type() for m in msgs if m.get_type() not in ("HEARTBEAT", "TIMESYNC")]   # the periodic ones
     assert rc_pulses(msgs) == [(1000,) * 4] and types == ["RC_CHANNELS_OVERRIDE", "COMMAND_LONG"]
     # released by DISARMED, then an armed state (a new flight): ARM goes out and commands flow
     b.on_flight_state("DISARMED", t + 1.0)

@@ -15,6 +15,8 @@ Rules (DESIGN §5):
 * ``kill()`` (the node's ``~/kill``, independent of the controller): minimum pulses at once and a
   DISARM, latched: no command is forwarded again until the controller's flight state has gone
   DISARMED and then armed again;
+* TIMESYNC every ``timesync_period_s``: the link's round trip (link_latency.RttMeter); ``link_latency_s``
+  (RTT median / 2, None until answered) goes into ``vehicle_state`` and /diagnostics;
 * ``vehicle_state()``: what the controller's interlocks need to know of the vehicle (its keys are
   ``quad_sosm_control.safety.VEHICLE_STATE_KEYS``).
 """
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 
 from quad_common.config import Validated, param
 
+from .link_latency import RttMeter
 from .mavlink_link import Endpoint, mavlink
 from .mixer import Mixer, MixerParams
 from .thrust_map import ThrustMap, ThrustMapParams
@@ -69,6 +72,10 @@ class BridgeParams(Validated):
     ack_retries: int = param("how many times ARM/DISARM is sent at most", "", lo=1, hi=100)
     vehicle_state_period_s: float = param("vehicle_state is published at this period and on every change", "s",
                                           lo=0.01, hi=1.0)
+    timesync_period_s: float = param("a TIMESYNC request (the link's round trip) every this; 60 B a frame", "s",
+                                     lo=0.1, hi=60.0)
+    timesync_timeout_s: float = param("a TIMESYNC not answered within this is lost", "s", lo=0.01, hi=10.0)
+    timesync_window: int = param("RTT and loss are over the last this many TIMESYNC requests", "", lo=1, hi=100000)
     actuator_torque_max_nm: Vec3 = param("actuator_controls: torque (FRD) that maps to ±1", "N·m",
                                          lo=0.0, lo_open=True)
     actuator_thrust_max_n: float = param("actuator_controls: collective thrust that maps to 1", "N",
@@ -110,6 +117,9 @@ class Bridge:
         self._pending_cmd: tuple[int, float, int, float] | None = None   # (arm, t_sent, tries, t_first)
         self._next_heartbeat = -math.inf
         self.messages_in: dict[str, int] = {}
+        self.rtt = RttMeter(params.timesync_timeout_s, params.timesync_window)
+        self.link_latency_s: float | None = None    # one-way estimate [s]: RTT median / 2
+        self._next_timesync = -math.inf
 
     # --- outgoing ---------------------------------------------------------------------------------
     def min_pulses(self) -> tuple[float, ...]:
@@ -214,7 +224,7 @@ class Bridge:
         return {"stamp_s": now_s, "heartbeat_age_s": hb if math.isfinite(hb) else None,
                 "stage_armed": self.stage_armed, "stage_state": name, "arm_ack_pending": self.awaiting_ack,
                 "battery_v": getattr(self, "battery_voltage_v", None),
-                "link_latency_s": getattr(self, "link_latency_s", None), "killed": self.killed}
+                "link_latency_s": self.link_latency_s, "killed": self.killed}
 
     def _command_arm(self, arm: bool, now_s: float) -> None:
         self._pending_cmd = (int(arm), -math.inf, 0, now_s)
@@ -270,12 +280,26 @@ class Bridge:
                     self.counters.acks += 1
                     self.stage_armed = bool(self._pending_cmd[0])   # the stage did it (its heartbeat follows)
                     self._pending_cmd = None
+            elif t == "TIMESYNC" and m.tc1 != 0:       # an answer (pymavlink's TIMESYNC has no target fields)
+                if self.rtt.answer(m.ts1, now_s) is not None:
+                    self.link_latency_s = self.rtt.stats().one_way_s
         self._retry(now_s)
+        self._timesync(now_s)
         if now_s >= self._next_heartbeat:
             self._next_heartbeat = now_s + self.params.heartbeat_period_s
             hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                                    mavlink.MAV_STATE_ACTIVE, 3)
             self.ep.send(hb, now_s)
+
+    def _timesync(self, now_s: float) -> None:
+        if now_s < self._next_timesync:
+            return
+        self._next_timesync = now_s + self.params.timesync_period_s
+        lost = self.rtt.stats().lost
+        ts1 = self.rtt.request(now_s)
+        if self.rtt.stats().lost != lost:
+            self.link_latency_s = self.rtt.stats().one_way_s
+        self.ep.send(mavlink.MAVLink_timesync_message(0, ts1), now_s)
 
     def heartbeat_age_s(self, now_s: float) -> float:
         return now_s - self.ep.stats.last_heartbeat_s

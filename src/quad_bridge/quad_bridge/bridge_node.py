@@ -7,7 +7,8 @@ The only file of quad_bridge that touches rclpy.
   out  vehicle_state    std_msgs/String (RELIABLE + TRANSIENT_LOCAL, depth 1): one JSON object, at
                         vehicle_state_period_s and on every change: stamp_s, heartbeat_age_s, stage_armed,
                         stage_state, arm_ack_pending, battery_v, link_latency_s, killed (null: unknown)
-  out  /diagnostics     link statistics: frames, bytes/s, utilisation, loss, rejected, heartbeat age
+  out  /diagnostics     link statistics: frames, bytes/s, utilisation, loss, rejected, heartbeat age,
+                        round trip (TIMESYNC): rtt_min/median/p95/max_s, timesync_loss, link_latency_s
 Service (std_srvs/Trigger): ~/kill  minimum pulses at once and DISARM, latched until the controller's
                         flight state has gone DISARMED and then armed again; works without the controller.
 """
@@ -127,6 +128,12 @@ class BridgeNode(Node):
               "killed": str(b.killed), "kills": str(b.counters.kills), "killed_dropped": str(b.counters.killed_dropped)}
         kv.update({"stage_state": str(b.stage_state), "battery_v": "" if b.battery_voltage_v is None else
                    f"{b.battery_voltage_v:.3f}", "thrust_voltage_factor": f"{b.map.voltage_factor(b.battery_voltage_v):.4f}"})
+        rtt = b.rtt.stats()
+        kv.update({f"rtt_{k}_s": "" if math.isnan(v) else f"{v:.4f}" for k, v in
+                   (("min", rtt.min_s), ("median", rtt.median_s), ("p95", rtt.p95_s), ("max", rtt.max_s))})
+        kv.update({"timesync_answered": str(rtt.answered), "timesync_lost": str(rtt.lost),
+                   "timesync_loss": "" if math.isnan(rtt.loss) else f"{rtt.loss:.3f}",
+                   "link_latency_s": "" if b.link_latency_s is None else f"{b.link_latency_s:.4f}"})
         for r, n in b.stage_errors.items():
             kv[f"stage_errors_{r}"] = str(n)
         for r, n in st.rejected.items():

@@ -11,6 +11,9 @@
     quadfly calibrate thrust STAND.csv    the bridge's thrust map from thrust-stand data
     quadfly motor-test --motor N ...      one motor at a time, props off, through the link and stage
     quadfly firmware install --port P     the stage firmware, config and key onto a board (mpremote)
+    quadfly link probe                    the radio's round trip and loss (TIMESYNC), the gains check line
+    quadfly flight --real ...             a real flight: controller + bridge + recorder, preflight, console
+    quadfly teleop                        the operator console: state, link health, arm/take-off/land/hold/kill
     quadfly bag info|salvage|rerun|plot   flight data (quad_flight_data.cli)
 """
 from __future__ import annotations
@@ -127,6 +130,43 @@ def _motor_test(args) -> int:
               f" (its outputs seen: {r['stage_outputs_us']})")
     print("disarmed" if rep["disarmed"] else "DISARM not acknowledged: check the stage")
     return 0 if rep["disarmed"] and all(r["confirmed"] for r in rep["motors"].values()) else 1
+
+
+def _bridge_with(args, serial_port: str | None, key_file: str | None):
+    """The bridge's params (its files) with the serial device and key of the command line."""
+    import dataclasses
+    from . import config
+    bp = config.load_bridge(_bridge_files(args))
+    over = {}
+    if serial_port:
+        over.update(transport="serial", serial_device=serial_port)
+    if key_file:
+        over["key_file"] = key_file
+    return dataclasses.replace(bp, link=dataclasses.replace(bp.link, **over))
+
+
+def _link_probe(args) -> int:
+    from quad_bridge.bridge_node import open_endpoint
+    from . import config, link_probe
+    p = _tools_params(link_probe.LinkProbeParams, "quadfly_link_probe", args.settings)
+    if args.count is not None:
+        import dataclasses
+        p = dataclasses.replace(p, count=args.count)
+    bp = _bridge_with(args, args.serial_port, args.key_file)
+    where = bp.link.udp_remote if bp.link.transport == "udp" else f"{bp.link.serial_device} @ {bp.link.baud}"
+    print(f"link probe: {p.count} TIMESYNC over {bp.link.transport} {where}, {p.interval_s:g} s apart", file=sys.stderr)
+    ep = open_endpoint(bp.link)
+    try:
+        res = link_probe.probe(ep, p, progress=lambda i, st: print(
+            f"  {i}/{p.count}: {st.answered} answered, {st.lost} lost", file=sys.stderr, flush=True))
+    finally:
+        ep.transport.close()
+    ctrl = args.controller or str(config.config_dir().relative_to(config.config_dir().parent) /
+                                  "controller_tracking_75hz.yaml")
+    print(link_probe.report(res, p, ctrl))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0 if res["answered"] else 1
 
 
 def _firmware(args) -> int:
@@ -297,6 +337,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--mpremote", help="the mpremote executable (default: the venv's)")
     s.add_argument("--dry-run", action="store_true", help="print the mpremote command; send nothing")
     s.set_defaults(func=_firmware)
+
+    pl = sub.add_parser("link", help="the vehicle link")
+    lsub = pl.add_subparsers(dest="link_cmd", required=True)
+    s = lsub.add_parser("probe", help="round trip and loss of the link (MAVLink TIMESYNC to the stage), the bridge "
+                                      "not running; prints the gains check line at the measured latency")
+    s.add_argument("--bridge", action="append", help="the bridge's params file(s) (default config/bridge.yaml)")
+    s.add_argument("--serial-port", help="the radio's device (default: the bridge file's link)")
+    s.add_argument("--key-file", help="signing key (default: the bridge file's link.key_file)")
+    s.add_argument("--count", type=int, help="exchanges (default: quadfly_link_probe.count)")
+    s.add_argument("--controller", help="the controller file for the gains check line "
+                                        "(default config/controller_tracking_75hz.yaml)")
+    s.add_argument("--settings", help="params file with quadfly_link_probe (default config/vehicle_tools.yaml)")
+    s.add_argument("--json", help="also write the result (every RTT) to this file")
+    s.set_defaults(func=_link_probe)
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)
