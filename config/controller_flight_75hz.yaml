@@ -63,6 +63,7 @@ sosm_controller:
     # Safety layer (quad_sosm_control/safety.py; README "Flight states, failsafe and safety").
     safety:
       require_vehicle_link: true        # real vehicle and HIL: the bridge's vehicle_state must agree (controller_sim.yaml: false)
+      require_preflight: false           # quadfly flight --real sets it true: arming waits for its preflight report
       vehicle_state_max_age_s: 0.5      # the bridge publishes it at 10 Hz
       stage_heartbeat_max_age_s: 2.5    # the stage beats at 1 Hz
       battery_min_v: 10.5               # 3S LiPo, 3.5 V a cell (checked only when the stage reports it)

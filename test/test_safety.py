@@ -163,7 +163,7 @@ def test_the_flight_core_refusal_names_each_failing_check():
     assert not ok and "on_ground: height 0.300 m" in why and "vehicle_state: no vehicle_state" in why
     assert "mocap_fresh" not in why and "upright" not in why
     preflight = {c.name: c.ok for c in s.core.preflight(s.t, takeoff=True)}
-    assert list(preflight) == list(TAKEOFF_CHECKS)
+    assert list(preflight) == [*TAKEOFF_CHECKS, "preflight"]      # then the bringup's acknowledgement
 
 
 def test_vehicle_state_json_is_checked_field_by_field():

@@ -249,7 +249,8 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                 ok, msg = core.command_trajectory(m, r.t_s)
         else:
             fn = {"arm": core.arm, "disarm": core.disarm, "takeoff": core.takeoff, "land": core.land,
-                  "start_trajectory": core.start_builtin}[name]
+                  "start_trajectory": core.start_builtin,
+                  "preflight_passed": core.acknowledge_preflight}[name]
             ok, msg = fn(r.t_s)
         if ok != r.ok:
             rep.requests_changed.append(f"{name} at t={r.t_s - rep.t0_s:.3f} s: recorded "

@@ -20,7 +20,9 @@ Topics (REP 103: world ENU, body FLU, SI):
   out  /diagnostics         diagnostic_msgs/DiagnosticArray
 Services (std_srvs/Trigger): arm, disarm, takeoff, land, emergency_stop, ~/start_trajectory,
   ~/preflight (no action: success when every arming interlock passes; message = the rows as JSON,
-  [{"name", "ok", "detail"}, ...], arming and then take-off checks).
+  [{"name", "ok", "detail"}, ...], arming and then take-off checks, then the "preflight" row),
+  ~/preflight_passed (the bringup's report passed: taken only while every arming interlock passes;
+  with safety.require_preflight arming is refused until then).
 """
 from __future__ import annotations
 
@@ -46,7 +48,7 @@ from .safety import ARM_CHECKS, VehicleState
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source",
-             "safety.require_vehicle_link")     # a running real flight's interlock is not switched off
+             "safety.require_vehicle_link", "safety.require_preflight")     # a running real flight's interlock is not switched off
 
 
 class ControllerNode(Node):
@@ -82,8 +84,9 @@ class ControllerNode(Node):
             self.pub_qe = self.create_publisher(QuaternionStamped, "~/attitude_error", 10)
             self.pub_ref = self.create_publisher(PoseStamped, "~/reference", 10)
         for name, fn in (("arm", self.core.arm), ("disarm", self.core.disarm), ("takeoff", self.core.takeoff),
-                         ("land", self.core.land), ("start_trajectory", self.core.start_builtin)):
-            self.create_service(Trigger, "~/start_trajectory" if name == "start_trajectory" else name,
+                         ("land", self.core.land), ("start_trajectory", self.core.start_builtin),
+                         ("preflight_passed", self.core.acknowledge_preflight)):
+            self.create_service(Trigger, f"~/{name}" if name in ("start_trajectory", "preflight_passed") else name,
                                 self._trigger(name, fn))
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_service(Trigger, "~/preflight", self._on_preflight)

@@ -18,8 +18,8 @@ from . import frames
 from .gains import SosmGains
 from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, TwistIn
 from .quaternion import Vec3
-from .safety import (FENCE_LAND, FENCE_OFF, FENCE_SOFT, Check, CrashDetector, Fence, SafetyParams, VehicleState,
-                     interlocks)
+from .safety import (ARM_CHECKS, FENCE_LAND, FENCE_OFF, FENCE_SOFT, Check, CrashDetector, Fence, SafetyParams,
+                     VehicleState, interlocks, preflight_row, refusal)
 from .setpoints import Hold, Ramp, Sampled, Setpoint, TrajectoryParams, make_builtin
 from .control_api import AttitudeTarget, State, Target
 from .flatness import FlatPoint
@@ -141,6 +141,7 @@ class FlightCore:
         self.crash = CrashDetector(params.safety, params.supervisor.landed_speed_mps)
         self.vehicle: VehicleState | None = None     # the bridge's vehicle_state, newest
         self._vehicle_killed = False
+        self.preflight_passed_s: float | None = None   # the bringup's acknowledgement (safety.require_preflight)
         self._fence_armed = True                       # the next soft-boundary crossing holds
         self._takeoff_from: tuple[float, float] | None = None   # (stamp, z) where the take-off began
         self._takeoff_rise_m = 0.0
@@ -184,12 +185,23 @@ class FlightCore:
 
     # --- requests ---------------------------------------------------------------------------
     def preflight(self, now_s: float, takeoff: bool = False) -> list[Check]:
-        """Every arming interlock (and with ``takeoff`` the take-off ones) as (name, ok, detail) rows."""
+        """Every arming interlock (and with ``takeoff`` the take-off ones) as (name, ok, detail) rows, then
+        the bringup's acknowledgement (``preflight``)."""
         p, last = self.params, self.input.last
         sup = p.supervisor
         return interlocks(p.safety, sup.ground_height_m, sup.landed_height_m, sup.arm_mocap_max_age_s, now_s,
                           None if last is None else last.pos_enu, None if last is None else last.q_enu_flu,
-                          self.mocap_age_s(now_s), self.vehicle, takeoff)
+                          self.mocap_age_s(now_s), self.vehicle, takeoff) + [
+            preflight_row(p.safety, self.preflight_passed_s)]
+
+    def acknowledge_preflight(self, now_s: float) -> tuple[bool, str]:
+        """The bringup's preflight report passed. Taken only while every arming interlock passes here too
+        (an acknowledgement cannot stand in for a check); it holds until the controller restarts."""
+        why = refusal([c for c in self.preflight(now_s) if c.name in ARM_CHECKS])
+        if why is not None:
+            return False, f"preflight not acknowledged: {why}"
+        self.preflight_passed_s = now_s
+        return True, "preflight acknowledged: arming is unlocked"
 
     def arm(self, now_s: float) -> tuple[bool, str]:
         res = self.supervisor.request_arm(now_s, self.preflight(now_s))

@@ -34,6 +34,9 @@ class SafetyParams(Validated):
     require_vehicle_link: bool = param("arming and take-off need the bridge's vehicle_state (stage heartbeat, "
                                        "ARM acknowledged): true for a real vehicle and HIL, false for a simulator "
                                        "flown without a bridge")
+    require_preflight: bool = param("arming needs the bringup's acknowledgement that its preflight report passed "
+                                    "(~/preflight_passed, taken only while every arming interlock passes): true in a "
+                                    "real flight (quadfly flight --real sets it), false for a bench or a simulator")
     vehicle_state_max_age_s: float = param("a vehicle_state older than this counts as absent", "s", lo=0.05, hi=10.0)
     stage_heartbeat_max_age_s: float = param("the stage's heartbeat counts as present when younger than this "
                                              "(it beats at 1 Hz)", "s", lo=0.1, hi=30.0)
@@ -225,6 +228,16 @@ def interlocks(p: SafetyParams, ground_height_m: float, landed_height_m: float, 
     if takeoff:
         rows += link(("stage_armed", "not_killed"), armed)
     return rows
+
+
+def preflight_row(p: SafetyParams, passed_s: float | None) -> Check:
+    """The arming row of the bringup's acknowledgement (``safety.require_preflight``)."""
+    if not p.require_preflight:
+        return Check("preflight", True, "not required (safety.require_preflight false)")
+    if passed_s is None:
+        return Check("preflight", False, "the preflight report has not passed (quadfly flight --real acknowledges "
+                                         "it through ~/preflight_passed)")
+    return Check("preflight", True, f"the preflight report passed at t = {passed_s:.3f} s")
 
 
 def refusal(rows: list[Check]) -> str | None:
