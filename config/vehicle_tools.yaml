@@ -22,3 +22,9 @@ quadfly_link_probe:
     mocap_latency_s: 0.01        # the motion capture's own latency (its server's figure)
     motor_lag_s: 0.03            # motor time constant for the gains check line (docs/flight-gains.md)
     rate_hz: 75.0                # controller rate = motion-capture rate
+quadfly_teleop:
+  ros__parameters:
+    refresh_hz: 10.0             # screen redraws a second
+    service_timeout_s: 0.5       # a service not answered within this: NOT RESPONDING
+    controller_silent_s: 2.5     # the controller's /diagnostics come at 1 Hz
+    mocap_stale_s: 0.1           # the controller's own arming limit (supervisor.arm_mocap_max_age_s)

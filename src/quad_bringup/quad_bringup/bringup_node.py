@@ -289,3 +289,97 @@ class MissionNode(Node):
             _spin_once(self, timeout_sec=0.05)
 
 
+
+
+class OperatorNode(Node):
+    """What the operator console and the real-flight preflight see and do (quad_bringup.teleop,
+    real_flight): flight state, the bridge's vehicle_state and link diagnostics, motion capture,
+    the reference; the controller's services and the bridge's ~/kill. Wall clock (a real flight)."""
+
+    def __init__(self, rigid_body: str, controller: str = "sosm_controller", bridge: str = "quad_bridge"):
+        super().__init__("quadfly_operator")
+        self.view: dict = {"state": None, "failsafe": None, "vehicle": None, "pos_enu": None, "ref_enu": None,
+                           "mocap_stamp_s": None, "last_transition": None, "link": {}, "controller_diag_s": None}
+        self._poses: list[float] = []          # wall receipt times of the last poses (rate)
+        self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
+        self.create_subscription(String, "vehicle_state", self._on_vehicle, LATCHED_QOS)
+        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_pose, MOCAP_QOS)
+        self.create_subscription(PoseStamped, f"/{controller}/reference", self._on_ref, 10)
+        self.create_subscription(String, f"/{controller}/transitions", self._on_transition, latched_qos(50))
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 50)
+        self.pub_pose = self.create_publisher(PoseStamped, "command_pose", 10)
+        self.clients_ = {n: self.create_client(Trigger, n) for n in ("arm", "disarm", "takeoff", "land",
+                                                                        "emergency_stop")}
+        self.clients_["kill"] = self.create_client(Trigger, f"/{bridge}/kill")
+        self.clients_["preflight"] = self.create_client(Trigger, f"/{controller}/preflight")
+        self.clients_["preflight_passed"] = self.create_client(Trigger, f"/{controller}/preflight_passed")
+        self._controller, self._bridge = controller, bridge
+
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_state(self, m: String) -> None:
+        self.view["state"] = m.data
+
+    def _on_vehicle(self, m: String) -> None:
+        try:
+            self.view["vehicle"] = json.loads(m.data)
+        except ValueError:
+            pass
+
+    def _on_pose(self, m: PoseStamped) -> None:
+        p = m.pose.position
+        self.view["pos_enu"] = (p.x, p.y, p.z)
+        self.view["mocap_stamp_s"] = stamp_to_s(m.header.stamp)
+        t = time.monotonic()
+        self._poses.append(t)
+        while self._poses and self._poses[0] < t - 2.0:
+            del self._poses[0]
+
+    def mocap_rate_hz(self) -> float:
+        ts = self._poses
+        return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 2 and ts[-1] > ts[0] else 0.0
+
+    def _on_ref(self, m: PoseStamped) -> None:
+        p = m.pose.position
+        self.view["ref_enu"] = (p.x, p.y, p.z)
+
+    def _on_transition(self, m: String) -> None:
+        self.view["last_transition"] = m.data
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for st in m.status:
+            kv = {v.key: v.value for v in st.values}
+            if st.name.startswith(f"{self._bridge}:"):
+                self.view["link"] = kv
+            elif st.name.startswith(f"{self._controller}:"):
+                self.view["failsafe"] = kv.get("failsafe")
+                self.view["controller_diag_s"] = time.monotonic()
+
+    def call(self, name: str, done=None):
+        """Asynchronous: ``done(ok, message)`` when answered; a service nobody offers is never answered."""
+        fut = self.clients_[name].call_async(Trigger.Request())
+        if done is not None:
+            fut.add_done_callback(lambda f: done(bool(f.result() and f.result().success),
+                                                 f.result().message if f.result() else "no response"))
+        return fut
+
+    def hold_here(self) -> bool:
+        """command_pose at the newest mocap position (the controller refuses it outside FLYING)."""
+        pos = self.view["pos_enu"]
+        if pos is None:
+            return False
+        m = PoseStamped()
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.header.frame_id = "world"
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = pos
+        m.pose.orientation.w = 1.0
+        self.pub_pose.publish(m)
+        return True
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            _spin_once(self, max(0.0, min(0.02, end - time.monotonic())))
+            if time.monotonic() >= end:
+                return

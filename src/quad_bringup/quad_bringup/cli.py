@@ -169,6 +169,35 @@ def _link_probe(args) -> int:
     return 0 if res["answered"] else 1
 
 
+def _flight(args) -> int:
+    from . import config, real_flight, teleop
+    if not args.real:
+        raise ConfigError("flight: only --real exists (a simulated flight is `quadfly fly`)")
+    d = config.config_dir()
+    fp = _tools_params(real_flight.FlightParams, "quadfly_flight", args.settings or d / "real_flight.yaml")
+    tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", None)
+    return real_flight.flight(Path(args.out), args.rigid_body, args.serial_port, Path(args.key),
+                              args.controller or [d / "controller_tracking_75hz.yaml"], _bridge_files(args),
+                              args.recorder or [d / "recorder.yaml"], fp, tp, args.domain_id,
+                              console=not args.no_console)
+
+
+def _teleop(args) -> int:
+    from . import teleop
+    from .bringup_node import OperatorNode, ros_init, ros_shutdown
+    tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", args.settings)
+    ros_init()
+    node = OperatorNode(args.rigid_body)
+    try:
+        teleop.Console(node, tp).run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        ros_shutdown()
+    return 0
+
+
 def _firmware(args) -> int:
     import subprocess
     import tempfile
@@ -337,6 +366,29 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--mpremote", help="the mpremote executable (default: the venv's)")
     s.add_argument("--dry-run", action="store_true", help="print the mpremote command; send nothing")
     s.set_defaults(func=_firmware)
+
+    pr = sub.add_parser("flight", help="a real flight: controller + bridge + recorder on the real-flight domain, "
+                                       "the preflight report, then the operator console")
+    pr.add_argument("--real", action="store_true", required=True, help="fly the real vehicle")
+    pr.add_argument("--rigid-body", required=True, help="the motion-capture rigid body (/vrpn_mocap/NAME/pose)")
+    pr.add_argument("--serial-port", required=True, help="the radio's serial device, e.g. /dev/ttyUSB0")
+    pr.add_argument("--key", required=True, help="the signing key file paired with the vehicle (mode 600)")
+    pr.add_argument("--out", required=True, help="flight folder: preflight report, bag, logs")
+    pr.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default "
+                    "config/controller_tracking_75hz.yaml)")
+    pr.add_argument("--bridge", action="append", help="params file(s) of quad_bridge (default config/bridge.yaml)")
+    pr.add_argument("--recorder", action="append", help="params file(s) of quad_recorder (default config/recorder.yaml)")
+    pr.add_argument("--domain-id", type=int, help="the real-flight domain (default $ROS_DOMAIN_ID, else 0)")
+    pr.add_argument("--settings", help="params file with quadfly_flight (default config/real_flight.yaml)")
+    pr.add_argument("--no-console", action="store_true", help="after the preflight, keep the nodes up without the "
+                    "console (run `quadfly teleop` elsewhere)")
+    pr.set_defaults(func=_flight)
+
+    pt = sub.add_parser("teleop", help="the operator console: state, mocap age, link health, position; keys for "
+                                       "arm, take-off, land, hold, and a kill that works without the controller")
+    pt.add_argument("--rigid-body", required=True, help="the motion-capture rigid body")
+    pt.add_argument("--settings", help="params file with quadfly_teleop (default config/vehicle_tools.yaml)")
+    pt.set_defaults(func=_teleop)
 
     pl = sub.add_parser("link", help="the vehicle link")
     lsub = pl.add_subparsers(dest="link_cmd", required=True)
