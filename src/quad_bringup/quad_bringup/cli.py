@@ -11,6 +11,9 @@
     quadfly calibrate thrust STAND.csv    the bridge's thrust map from thrust-stand data
     quadfly motor-test --motor N ...      one motor at a time, props off, through the link and stage
     quadfly firmware install --port P     the stage firmware, config and key onto a board (mpremote)
+    quadfly link probe                    the radio's round trip and loss (TIMESYNC), the gains check line
+    quadfly flight --real ...             a real flight: controller + bridge + recorder, preflight, console
+    quadfly teleop                        the operator console: state, link health, arm/take-off/land/hold/kill
     quadfly bag info|salvage|rerun|plot   flight data (quad_flight_data.cli)
 """
 from __future__ import annotations
@@ -129,6 +132,72 @@ def _motor_test(args) -> int:
               f" (its outputs seen: {r['stage_outputs_us']})")
     print("disarmed" if rep["disarmed"] else "DISARM not acknowledged: check the stage")
     return 0 if rep["disarmed"] and all(r["confirmed"] for r in rep["motors"].values()) else 1
+
+
+def _bridge_with(args, serial_port: str | None, key_file: str | None):
+    """The bridge's params (its files) with the serial device and key of the command line."""
+    import dataclasses
+    from . import config
+    bp = config.load_bridge(_bridge_files(args))
+    over = {}
+    if serial_port:
+        over.update(transport="serial", serial_device=serial_port)
+    if key_file:
+        over["key_file"] = key_file
+    return dataclasses.replace(bp, link=dataclasses.replace(bp.link, **over))
+
+
+def _link_probe(args) -> int:
+    from quad_bridge.bridge_node import open_endpoint
+    from . import config, link_probe
+    p = _tools_params(link_probe.LinkProbeParams, "quadfly_link_probe", args.settings)
+    if args.count is not None:
+        import dataclasses
+        p = dataclasses.replace(p, count=args.count)
+    bp = _bridge_with(args, args.serial_port, args.key_file)
+    where = bp.link.udp_remote if bp.link.transport == "udp" else f"{bp.link.serial_device} @ {bp.link.baud}"
+    print(f"link probe: {p.count} TIMESYNC over {bp.link.transport} {where}, {p.interval_s:g} s apart", file=sys.stderr)
+    ep = open_endpoint(bp.link)
+    try:
+        res = link_probe.probe(ep, p, progress=lambda i, st: print(
+            f"  {i}/{p.count}: {st.answered} answered, {st.lost} lost", file=sys.stderr, flush=True))
+    finally:
+        ep.transport.close()
+    ctrl = args.controller or str(config.config_dir().relative_to(config.config_dir().parent) /
+                                  "controller_tracking_75hz.yaml")
+    print(link_probe.report(res, p, ctrl))
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
+    return 0 if res["answered"] else 1
+
+
+def _flight(args) -> int:
+    from . import config, real_flight, teleop
+    if not args.real:
+        raise ConfigError("flight: only --real exists (a simulated flight is `quadfly fly`)")
+    d = config.config_dir()
+    fp = _tools_params(real_flight.FlightParams, "quadfly_flight", args.settings or d / "real_flight.yaml")
+    tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", None)
+    return real_flight.flight(Path(args.out), args.rigid_body, args.serial_port, Path(args.key),
+                              args.controller or [d / "controller_tracking_75hz.yaml"], _bridge_files(args),
+                              args.recorder or [d / "recorder.yaml"], fp, tp, args.domain_id,
+                              console=not args.no_console)
+
+
+def _teleop(args) -> int:
+    from . import teleop
+    from .bringup_node import OperatorNode, ros_init, ros_shutdown
+    tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", args.settings)
+    ros_init()
+    node = OperatorNode(args.rigid_body)
+    try:
+        teleop.Console(node, tp).run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        ros_shutdown()
+    return 0
 
 
 def _firmware(args) -> int:
@@ -300,6 +369,43 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--mpremote", help="the mpremote executable (default: the venv's)")
     s.add_argument("--dry-run", action="store_true", help="print the mpremote command; send nothing")
     s.set_defaults(func=_firmware)
+
+    pr = sub.add_parser("flight", help="a real flight: controller + bridge + recorder on the real-flight domain, "
+                                       "the preflight report, then the operator console")
+    pr.add_argument("--real", action="store_true", required=True, help="fly the real vehicle")
+    pr.add_argument("--rigid-body", required=True, help="the motion-capture rigid body (/vrpn_mocap/NAME/pose)")
+    pr.add_argument("--serial-port", required=True, help="the radio's serial device, e.g. /dev/ttyUSB0")
+    pr.add_argument("--key", required=True, help="the signing key file paired with the vehicle (mode 600)")
+    pr.add_argument("--out", required=True, help="flight folder: preflight report, bag, logs")
+    pr.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default "
+                    "config/controller_tracking_75hz.yaml)")
+    pr.add_argument("--bridge", action="append", help="params file(s) of quad_bridge (default config/bridge.yaml)")
+    pr.add_argument("--recorder", action="append", help="params file(s) of quad_recorder (default config/recorder.yaml)")
+    pr.add_argument("--domain-id", type=int, help="the real-flight domain (default $ROS_DOMAIN_ID, else 0)")
+    pr.add_argument("--settings", help="params file with quadfly_flight (default config/real_flight.yaml)")
+    pr.add_argument("--no-console", action="store_true", help="after the preflight, keep the nodes up without the "
+                    "console (run `quadfly teleop` elsewhere)")
+    pr.set_defaults(func=_flight)
+
+    pt = sub.add_parser("teleop", help="the operator console: state, mocap age, link health, position; keys for "
+                                       "arm, take-off, land, hold, and a kill that works without the controller")
+    pt.add_argument("--rigid-body", required=True, help="the motion-capture rigid body")
+    pt.add_argument("--settings", help="params file with quadfly_teleop (default config/vehicle_tools.yaml)")
+    pt.set_defaults(func=_teleop)
+
+    pl = sub.add_parser("link", help="the vehicle link")
+    lsub = pl.add_subparsers(dest="link_cmd", required=True)
+    s = lsub.add_parser("probe", help="round trip and loss of the link (MAVLink TIMESYNC to the stage), the bridge "
+                                      "not running; prints the gains check line at the measured latency")
+    s.add_argument("--bridge", action="append", help="the bridge's params file(s) (default config/bridge.yaml)")
+    s.add_argument("--serial-port", help="the radio's device (default: the bridge file's link)")
+    s.add_argument("--key-file", help="signing key (default: the bridge file's link.key_file)")
+    s.add_argument("--count", type=int, help="exchanges (default: quadfly_link_probe.count)")
+    s.add_argument("--controller", help="the controller file for the gains check line "
+                                        "(default config/controller_tracking_75hz.yaml)")
+    s.add_argument("--settings", help="params file with quadfly_link_probe (default config/vehicle_tools.yaml)")
+    s.add_argument("--json", help="also write the result (every RTT) to this file")
+    s.set_defaults(func=_link_probe)
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)

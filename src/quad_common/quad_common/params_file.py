@@ -32,9 +32,12 @@ import yaml
 from .config import ConfigError
 
 # The sections a params file of the suite may hold: its nodes and its offline tools' sections.
-SUITE_SECTIONS = frozenset({"quad_sim", "sosm_controller", "quad_bridge", "quad_recorder", "quad_player",
-                            "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid",
-                            "pwm_stage", "quadfly_calibrate", "quadfly_motor_test", "quadfly_gains_certify"})
+SUITE_SECTIONS = frozenset({
+    "quad_sim", "sosm_controller", "quad_bridge", "quad_recorder", "quad_player",       # the nodes
+    "pwm_stage",                                                                         # the stage firmware
+    "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid",
+    "quadfly_calibrate", "quadfly_motor_test", "quadfly_gains_certify", "quadfly_link_probe", "quadfly_teleop",
+    "quadfly_flight"})
 
 
 class _Loader(yaml.SafeLoader):

@@ -275,8 +275,9 @@ def rerun(bag: Bag, params: ControllerParams, controller_node: str = "sosm_contr
                 ok, msg = core.command_pose(m.header.frame_id, (p.x, p.y, p.z), r.t_s)
             else:
                 ok, msg = core.command_trajectory(m, r.t_s)
-        elif name in ("arm", "takeoff"):
-            ok, msg = {"arm": core.arm, "takeoff": core.takeoff}[name](r.t_s, r.rx_s)
+        elif name in ("arm", "takeoff", "preflight_passed"):
+            ok, msg = {"arm": core.arm, "takeoff": core.takeoff,
+                       "preflight_passed": core.acknowledge_preflight}[name](r.t_s, r.rx_s)
         else:
             fn = {"disarm": core.disarm, "land": core.land, "start_trajectory": core.start_builtin}[name]
             ok, msg = fn(r.t_s)

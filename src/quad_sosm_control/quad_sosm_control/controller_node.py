@@ -23,7 +23,9 @@ Topics (REP 103: world ENU, body FLU, SI):
   out  /diagnostics         diagnostic_msgs/DiagnosticArray
 Services (std_srvs/Trigger): arm, disarm, takeoff, land, emergency_stop, ~/start_trajectory,
   ~/preflight (no action: success when every arming interlock passes; message = the rows as JSON,
-  [{"name", "ok", "detail"}, ...], arming and then take-off checks).
+  [{"name", "ok", "detail"}, ...], arming and then take-off checks, then the "preflight" row),
+  ~/preflight_passed (the bringup's report passed: taken only while every arming interlock passes;
+  with safety.require_preflight arming is refused until then).
 """
 from __future__ import annotations
 
@@ -51,7 +53,7 @@ from .safety import ARM_CHECKS, VehicleState
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source",
-             "safety.require_vehicle_link")     # a running real flight's interlock is not switched off
+             "safety.require_vehicle_link", "safety.require_preflight")     # a running real flight's interlock is not switched off
 
 
 class ControllerNode(Node):
@@ -92,8 +94,9 @@ class ControllerNode(Node):
             self.pub_qe = self.create_publisher(QuaternionStamped, "~/attitude_error", 10)
             self.pub_ref = self.create_publisher(PoseStamped, "~/reference", 10)
         for name, fn in (("arm", self.core.arm), ("disarm", self.core.disarm), ("takeoff", self.core.takeoff),
-                         ("land", self.core.land), ("start_trajectory", self.core.start_builtin)):
-            self.create_service(Trigger, "~/start_trajectory" if name == "start_trajectory" else name,
+                         ("land", self.core.land), ("start_trajectory", self.core.start_builtin),
+                         ("preflight_passed", self.core.acknowledge_preflight)):
+            self.create_service(Trigger, f"~/{name}" if name in ("start_trajectory", "preflight_passed") else name,
                                 self._trigger(name, fn))
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_service(Trigger, "~/preflight", self._on_preflight)
@@ -257,7 +260,7 @@ class ControllerNode(Node):
         self._publish(cmd)
 
     def _trigger(self, name, fn):
-        with_rx = name in ("arm", "takeoff")     # the requests that judge the mocap age
+        with_rx = name in ("arm", "takeoff", "preflight_passed")     # the requests that judge the mocap age
 
         def cb(request, response):
             now, rx = self._now(), self._rx_ns()
