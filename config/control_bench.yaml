@@ -25,6 +25,9 @@ quadfly_bench_control:
     robust_gust_duration_s: 1.0
     robust_dropout_s: 0.1             # one 100 ms outage at 2 periods, plus 2 % random dropouts
     robust_dropout_probability: 0.02
+    link_latency_s: 0.025             # the realistic world's radio (SiK/XBee at 57 600 baud): 25 ms one way,
+    link_jitter_s: 0.005              #   +- 5 ms (uniform), in order,
+    link_loss: 0.01                   #   1 % of the commands lost (the ideal_10ms world has no radio)
     crash_error_m: 2.0                # a position error beyond this (or ground contact, or a non-finite
                                       # command) is a crash
 
@@ -42,6 +45,37 @@ lee_se3:
     thrust_max_n: 12.42
 
 cascaded_pid:
+  ros__parameters:
+    mass_kg: 0.422
+    gravity_mps2: 9.81
+    pos_p: [1.8, 1.8, 2.0]            # tuned on this world by a small grid (pos_p, vel_p, vel_i, att_p):
+    vel_p: [6.0, 6.0, 5.0]            #   step 0.5 % / 1.6 s, 0.3 Hz circle 2.4 cm
+    vel_i: [0.5, 0.5, 2.0]
+    vel_d: [0.0, 0.0, 0.0]
+    vel_i_max_mps2: 3.0
+    att_p: [10.0, 10.0, 3.0]
+    rate_p: [0.035, 0.035, 0.04]
+    rate_i: [0.05, 0.05, 0.05]
+    rate_d: [0.0, 0.0, 0.0]
+    rate_i_max_nm: 0.1
+    rate_max_rps: [35.0, 35.0, 10.0]
+    tilt_max_rad: 1.2
+    thrust_max_n: 12.42
+
+lee_se3_pred:
+  ros__parameters:
+    mass_kg: 0.422                    # the true vehicle (robustness cases change the vehicle, not these)
+    gravity_mps2: 9.81
+    inertia_flu_kgm2: [2.098e-3, -6.3577538e-5, 2.002648e-6, -6.3577538e-5, 2.102e-3, 2.86186e-7,
+                       2.002648e-6, 2.86186e-7, 4.068e-3]
+    kx: [6.0, 6.0, 8.0]
+    kv: [4.0, 4.0, 5.0]
+    kr_rad_s2: [150.0, 150.0, 60.0]   # K_R = this x J: ω_n ≈ 12 rad/s, what 75 Hz + 40 ms of lag allow
+    kw_rad_s: [18.0, 18.0, 12.0]
+    tilt_max_rad: 1.2
+    thrust_max_n: 12.42
+
+cascaded_pid_pred:
   ros__parameters:
     mass_kg: 0.422
     gravity_mps2: 9.81

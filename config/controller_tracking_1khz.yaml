@@ -42,6 +42,24 @@ sosm_controller:
       thrust_min_n: 0.5
       thrust_max_n: 10.5                # of 4 x 3.105 N: ~15 % kept for torque
       short_way_hysteresis: 0.05
+      attitude_construction: heading    # heading (Lee et al.) | tilt_yaw (no yaw torque on fast circles)
+      angular_feedforward: false        # true: tau += J dOmega_d/dt + Omega x J Omega (the reference's snap)
+      predictor:                        # delay compensation (quad_sosm_control/predictor.py); off: as before
+        enabled: false
+        mocap_latency_s: 0.010          # capture -> controller
+        link_latency_s: 0.0             # controller -> vehicle (radio), one way
+        act_time_s: 0.0
+        horizon_max_s: 0.06
+        step_s: 0.0025
+        model_inertia_flu_kgm2: [2.098e-3, -6.3577538e-5, 2.002648e-6, -6.3577538e-5, 2.102e-3, 2.86186e-7,
+                                 2.002648e-6, 2.86186e-7, 4.068e-3]
+        motor_time_constant_s: 0.03
+        motor_lead_gain_max: 1.0        # 1: no lead
+        disturbance_observer: false     # estimate the acceleration the model misses (mass error, wind)
+        disturbance_tau_s: 0.1
+        disturbance_max_mps2: 5.0
+        thrust_efficiency_tau_s: 0.5
+        thrust_efficiency_bound: 1.5
     supervisor:
       arm_mocap_max_age_s: 0.1
       ground_height_m: 0.0
@@ -70,6 +88,8 @@ sosm_controller:
       circle_period_s: 10.0
       circle_revolutions: 1.0
       helix_climb_mps: 0.05
+      takeoff_landing_profile: ramp       # ramp: constant speed | smooth: acceleration continuous
+      takeoff_landing_accel_mps2: 1.0
       paper_loop:
         rise_height_m: 10.0
         loop_start_s: 14.0

@@ -1,12 +1,18 @@
 """``quadfly bench control``: the SOSM (paper mode and tracking mode) against the controllers users
-would pick instead (Lee's SE(3) controller, a PX4-style cascaded PID), on one harness and one world.
+would pick instead (Lee's SE(3) controller, a PX4-style cascaded PID), each of the three tracking laws
+with and without delay compensation (``quad_sosm_control.predictor``), on one harness and two worlds.
 
-World: the paper's vehicle, motors with thrust-to-weight 3 and a 30 ms first-order lag, driven
+Worlds: ``realistic`` has the radio of a ground-station loop between the controller and the vehicle
+(one-way latency ``link_latency_s`` ± ``link_jitter_s``, uniform, in order, ``link_loss`` of the
+commands lost; a SiK/XBee link at 57 600 baud); ``ideal_10ms`` has none. Both: the paper's vehicle, motors with thrust-to-weight 3 and a 30 ms first-order lag, driven
 through the suite's priority mixer (``quad_bridge.mixer``: yaw given up first, then roll/pitch, then
 collective; what the bridge runs for a real vehicle) with the true geometry, motion capture at 75 Hz with 10 ms latency, 1 ms jitter and noise (0.5 mm,
 2 mrad, 0.01 m/s, 0.02 rad/s per axis), plant RK4 at 1 kHz (config/sim_flight.yaml). Each controller
 runs once per motion-capture sample, on that sample, with the measured interval; its command is held
-until the next one. Every run starts hovering at the start point and settles ``settle_s`` first.
+by the vehicle from its arrival until the next one arrives. A compensated controller is told the
+world's nominal delays (its predictor's ``link_latency_s`` is the world's mean) and sees the
+reference at the instant its command takes effect (``lookahead_s``). Every run starts hovering at the
+start point and settles ``settle_s`` first.
 
 Scores (truth against the reference, at each sample's release):
   step     overshoot [%] and 2 % settling time of the stepped axis; RMS/max of the 3-D error
@@ -21,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import random
 import sys
 import time
 from dataclasses import dataclass
@@ -39,6 +46,7 @@ from quad_sosm_control.baselines import CascadedPid, LeeParams, LeeSe3, PaperSos
 from quad_sosm_control.control_api import AttitudeTarget, State, Target
 from quad_sosm_control.flatness import FlatPoint
 from quad_sosm_control.gains import SosmGains
+from quad_sosm_control.predictor import Compensated, Predictor, PredictorParams
 from quad_sosm_control.references import PaperLoopParams, PaperLoopReference
 from quad_sosm_control.tracking import TrackingParams, TrackingSosm
 from quad_sosm_control.trajectories import Circle, FigureEight, Step
@@ -72,6 +80,61 @@ class BenchParams(Validated):
     robust_dropout_s: float = param("motion-capture outage length", "s", lo=0.0)
     robust_dropout_probability: float = param("random dropouts during the robustness cases", "", lo=0.0, hi=0.5)
     crash_error_m: float = param("error counted as a crash", "m", lo=0.0, lo_open=True)
+    link_latency_s: float = param("realistic world: the radio's one-way latency (mean)", "s", lo=0.0, hi=0.3)
+    link_jitter_s: float = param("realistic world: the latency varies uniformly by ± this", "s", lo=0.0, hi=0.1)
+    link_loss: float = param("realistic world: probability that a command is lost on the radio", "", lo=0.0, hi=0.5)
+
+    def _validate(self) -> None:
+        if self.link_jitter_s > self.link_latency_s:
+            self._fail("link_jitter_s", f"must not exceed link_latency_s = {self.link_latency_s}")
+
+
+@dataclass(frozen=True)
+class Link:
+    """The radio between controller and vehicle: latency ± jitter (uniform), in order, loss."""
+
+    latency_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+
+
+WORLDS = ("realistic", "ideal_10ms")
+
+
+def world_link(b: BenchParams, world: str) -> Link:
+    return Link(b.link_latency_s, b.link_jitter_s, b.link_loss) if world == "realistic" else Link()
+
+
+class Radio:
+    """Commands in flight: each arrives latency ± jitter after it was sent, never before the one sent
+    before it (a serial link does not reorder), or is lost. Seeded."""
+
+    def __init__(self, link: Link, seed: int):
+        self.link = link
+        self._rng = random.Random(10007 * seed + 1)
+        self._queue: list[tuple[float, list[float]]] = []
+        self._last = -math.inf
+        self.sent = self.lost = 0
+
+    def send(self, t_s: float, motor_n: list[float]) -> None:
+        k = self.link
+        self.sent += 1
+        if k.loss and self._rng.random() < k.loss:
+            self.lost += 1
+            return
+        t = t_s + k.latency_s + (self._rng.uniform(-k.jitter_s, k.jitter_s) if k.jitter_s else 0.0)
+        self._last = max(t, self._last)
+        self._queue.append((self._last, motor_n))
+
+    @property
+    def next_arrival_s(self) -> float:
+        return self._queue[0][0] if self._queue else math.inf
+
+    def arrived(self, t_s: float) -> list[list[float]]:
+        out = []
+        while self._queue and self._queue[0][0] <= t_s + 1e-9:
+            out.append(self._queue.pop(0)[1])
+        return out
 
 
 @dataclass
@@ -139,6 +202,8 @@ def scenarios(b: BenchParams, world: SimParams) -> list[Scenario]:
         "robust_mass": dataclasses.replace(world, vehicle=dataclasses.replace(v, mass_kg=v.mass_kg * b.robust_mass_factor)),
         "robust_inertia": dataclasses.replace(world, vehicle=dataclasses.replace(
             v, inertia_flu_kgm2=tuple(x * b.robust_inertia_factor for x in J))),
+        "robust_model": dataclasses.replace(world, vehicle=dataclasses.replace(
+            v, mass_kg=v.mass_kg * b.robust_mass_factor, inertia_flu_kgm2=tuple(x * b.robust_inertia_factor for x in J))),
         "robust_gust": dataclasses.replace(world, disturbances=dataclasses.replace(
             world.disturbances, gust_force_w_n=tuple(b.robust_gust_n), gust_start_s=b.settle_s + 1.5 * T,
             gust_duration_s=b.robust_gust_duration_s)),
@@ -155,7 +220,13 @@ def _angle_between(q1, q2) -> float:
     return qt.angle(qt.mul(qt.conj(q1), q2))
 
 
-def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -> dict:
+def lookahead_s(controller, dt_s: float) -> float:
+    """How far ahead of the sample a controller wants its reference (a compensated one: its horizon)."""
+    f = getattr(controller, "lookahead_s", None)
+    return f(dt_s) if f is not None else 0.0
+
+
+def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int, link: Link = Link()) -> dict:
     w = sc.sim or world
     w = dataclasses.replace(w, mocap=dataclasses.replace(w.mocap, seed=int(seed)),
                             command_timeout_s=b.hold_command_timeout_s)
@@ -169,29 +240,40 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
                               mp.thrust_max_n))
     sim.set_motor_commands(list(mixer.mix(hover, (0.0, 0.0, 0.0)).thrust_n))
     controller.reset()
+    record = getattr(controller, "record", None)
+    radio = Radio(link, int(seed))
+    world_omega = w.mocap.twist_angular_frame == "world"
     t0 = b.settle_s
     t_end = t0 + sc.duration_s
     last_stamp = None
     rows = []                    # t, truth xyz, ref xyz, att err, q_w..z truth
     crashed, why = False, ""
-    while sim.t_s < t_end and not crashed:
-        samples = sim.advance_to_next_event(t_end)
-        if not samples:
-            break                        # the last plant step before t_end is done
+    dt_plant = w.plant_dt_s
+    while sim.t_s < t_end - 1e-9 and not crashed:
+        nxt = min(sim.next_event_s, sim.mocap.next_capture_s, radio.next_arrival_s, t_end)
+        samples = sim.advance_to(max(sim.t_s + dt_plant, nxt))
+        for u in radio.arrived(sim.t_s):
+            sim.set_motor_commands(u)
         for smp in samples:
             t = smp.stamp_s - t0
-            tgt = sc.target(t) if t >= 0 else (
-                Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
             dt = 0.0 if last_stamp is None else smp.stamp_s - last_stamp
             last_stamp = smp.stamp_s
-            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, smp.omega), tgt, dt)
+            ta = t + lookahead_s(controller, dt)
+            tgt = sc.target(ta) if ta >= 0 else (
+                Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
+            omega = qt.rotate(qt.conj(smp.q_wb), smp.omega) if world_omega else smp.omega
+            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega), tgt, dt)
             if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
                 crashed, why = True, "non-finite command"
                 break
-            sim.set_motor_commands(list(mixer.mix(cmd.thrust_n, cmd.torque_flu).thrust_n))
+            if record is not None:
+                record(cmd.thrust_n, cmd.torque_flu)
+            radio.send(sim.t_s, list(mixer.mix(cmd.thrust_n, cmd.torque_flu).thrust_n))
+            for u in radio.arrived(sim.t_s):
+                sim.set_motor_commands(u)
             st = sim.state
             tt = sim.t_s - t0
-            ref_now = sc.target(tt) if tt >= 0 else tgt
+            ref_now = sc.target(tt) if tt >= 0 else sc.target(-1.0) if sc.kind != "loop" else sc.target(0.0)
             att = _angle_between(st.q_wb, ref_now.attitude.q_enu_flu) if ref_now.attitude is not None else math.nan
             rows.append((tt, *st.pos_w, *ref_now.point.pos_enu, att, *st.q_wb))
             err = math.dist(st.pos_w, ref_now.point.pos_enu)
@@ -241,16 +323,32 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
     return out
 
 
-def controllers(bench_file: Path, tracking_file: Path, paper_file: Path) -> dict:
-    def section(node):
-        return node_params(bench_file, node)
-    lee = LeeSe3(from_params(LeeParams, section("lee_se3"), source=f"{bench_file} [lee_se3]"))
-    pid = CascadedPid(from_params(PidParams, section("cascaded_pid"), source=f"{bench_file} [cascaded_pid]"))
-    tr = node_params(tracking_file, "sosm_controller")
-    tracking = TrackingSosm(from_params(SosmGains, tr, "gains.", strict=False, source=str(tracking_file)),
-                            from_params(TrackingParams, tr, "tracking.", strict=False, source=str(tracking_file)))
-    paper = PaperSosm(config.load_gains(paper_file))
-    return {c.name: c for c in (tracking, paper, lee, pid)}
+def _tracking(path: Path) -> TrackingSosm:
+    tr = node_params(path, "sosm_controller")
+    return TrackingSosm(from_params(SosmGains, tr, "gains.", strict=False, source=str(path)),
+                        from_params(TrackingParams, tr, "tracking.", strict=False, source=str(path)))
+
+
+def controllers(bench_file: Path, tracking_file: Path, paper_file: Path, compensated_file: Path,
+                link_latency_s: float) -> dict:
+    """The benchmark's controllers; the compensated ones share the predictor of ``compensated_file``
+    (its tracking.predictor), told the world's link latency."""
+    def section(node, cls):
+        return from_params(cls, node_params(bench_file, node), source=f"{bench_file} [{node}]")
+    lee_p, pid_p = section("lee_se3", LeeParams), section("cascaded_pid", PidParams)
+    lee_pp, pid_pp = section("lee_se3_pred", LeeParams), section("cascaded_pid_pred", PidParams)
+    comp = _tracking(compensated_file)
+    pp = dataclasses.replace(comp.params.predictor, link_latency_s=link_latency_s)
+    comp = TrackingSosm(comp.gains, dataclasses.replace(comp.params, predictor=pp))
+
+    def predictor(mass_kg, gravity_mps2):
+        return Predictor(pp, mass_kg, gravity_mps2)
+    out = [_tracking(tracking_file),
+           Compensated(comp, predictor(comp.gains.mass_kg, comp.gains.gravity_mps2)),
+           PaperSosm(config.load_gains(paper_file)),
+           LeeSe3(lee_p), Compensated(LeeSe3(lee_pp), predictor(lee_pp.mass_kg, lee_pp.gravity_mps2)),
+           CascadedPid(pid_p), Compensated(CascadedPid(pid_pp), predictor(pid_pp.mass_kg, pid_pp.gravity_mps2))]
+    return {c.name: c for c in out}
 
 
 FIELDS = ("rms_m", "max_m", "overshoot_pct", "settling_s", "radius_m", "attitude_error_max_deg", "altitude_lost_m",
@@ -258,7 +356,11 @@ FIELDS = ("rms_m", "max_m", "overshoot_pct", "settling_s", "radius_m", "attitude
 
 
 def summarise(runs: list[dict]) -> dict:
-    """Per controller and scenario: median and worst (max, or min for loops_completed) over seeds."""
+    """Per world, controller and scenario: median and worst (max, or min for loops_completed) over seeds."""
+    return {wn: _summarise([r for r in runs if r["world"] == wn]) for wn in dict.fromkeys(r["world"] for r in runs)}
+
+
+def _summarise(runs: list[dict]) -> dict:
     out: dict = {}
     for r in runs:
         out.setdefault(r["controller"], {}).setdefault(r["scenario"], []).append(r)
@@ -278,9 +380,16 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def markdown(summary: dict, meta: dict) -> str:
+    lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
+    for wn, sm in summary.items():
+        lines += [f"### World `{wn}`: {meta['worlds'][wn]}", ""] + _table(sm) + [""]
+    return "\n".join(lines)
+
+
+def _table(summary: dict) -> list[str]:
     cs = list(summary)
     scen = list(next(iter(summary.values())))
-    lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
+    lines = []
 
     def cell(d, f, scale=1.0, fmt="{:.1f}"):
         if f not in d:
@@ -300,10 +409,11 @@ def markdown(summary: dict, meta: dict) -> str:
             rows = rows + [("radius_m", "flown radius [m]", 1, "{:.3f}")]
         for f, label, scale, fmt in rows:
             lines.append(f"| {s} | {label} | " + " | ".join(cell(summary[c][s], f, scale, fmt) for c in cs) + " |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
-def plots(traces: dict, out: Path) -> list[str]:
+def plots(traces: dict, out: Path, suffix: str = "") -> list[str]:
+    """Figures of seed 1; ``suffix`` goes into the file names (one set per world)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -324,11 +434,11 @@ def plots(traces: dict, out: Path) -> list[str]:
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title(title)
+        ax.set_title(title + suffix.replace("_", ", ", 1))
         fig.tight_layout()
-        fig.savefig(out / f"{scen}.png", dpi=110)
+        fig.savefig(out / f"{scen}{suffix}.png", dpi=110)
         plt.close(fig)
-        files.append(f"{scen}.png")
+        files.append(f"{scen}{suffix}.png")
     for scen, col, label in (("step_1m", 1, "x [m]"), ("paper_loop", 3, "z [m]")):
         fig, ax = plt.subplots(figsize=(8, 4))
         for c, a in traces.get(scen, {}).items():
@@ -341,50 +451,71 @@ def plots(traces: dict, out: Path) -> list[str]:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title({"step_1m": "Step of 1 m in x (seed 1)", "paper_loop": "The paper's loop: altitude (seed 1)"}[scen])
+        ax.set_title({"step_1m": "Step of 1 m in x (seed 1)", "paper_loop": "The paper's loop: altitude (seed 1)"}[scen]
+                     + suffix.replace("_", ", ", 1))
         fig.tight_layout()
-        fig.savefig(out / f"{scen}.png", dpi=110)
+        fig.savefig(out / f"{scen}{suffix}.png", dpi=110)
         plt.close(fig)
-        files.append(f"{scen}.png")
+        files.append(f"{scen}{suffix}.png")
     return files
 
 
-def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=None, only=None, progress=True) -> dict:
+def world_text(b: BenchParams, world: SimParams, name: str) -> str:
+    m, mp = world.mocap, world.motors
+    k = world_link(b, name)
+    radio = (f"radio {k.latency_s * 1e3:.0f} ± {k.jitter_s * 1e3:.0f} ms, {k.loss * 100:.0f} % loss" if k.latency_s
+             else "no radio")
+    return (f"motion capture {m.rate_hz:.0f} Hz / {m.latency_s * 1e3:.0f} ms, {radio}, motors "
+            f"{mp.time_constant_s * 1e3:.0f} ms, thrust-to-weight "
+            f"{4 * mp.thrust_max_n / (world.vehicle.mass_kg * world.vehicle.gravity_mps2):.1f}, "
+            f"plant {1 / world.plant_dt_s:.0f} Hz")
+
+
+def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=None, only=None, progress=True,
+                  compensated_file=None, worlds=WORLDS, controller_names=None) -> dict:
     d = config.config_dir()
     bench_file = Path(bench_file or d / "control_bench.yaml")
     tracking_file = Path(tracking_file or d / "controller_tracking_75hz.yaml")
     paper_file = Path(paper_file or d / "controller_flight_75hz.yaml")
+    compensated_file = Path(compensated_file or d / "controller_tracking_75hz_radio.yaml")
     b, world = load(bench_file, d)
-    ctrls = controllers(bench_file, tracking_file, paper_file)
     scs = scenarios(b, world)
     if only:
         scs = [s for s in scs if any(o in s.name for o in only)]
     out.mkdir(parents=True, exist_ok=True)
     runs, traces = [], {}
-    total = len(ctrls) * len(scs) * len(b.seeds)
+    per_world = {wn: controllers(bench_file, tracking_file, paper_file, compensated_file,
+                                 world_link(b, wn).latency_s) for wn in worlds}
+    if controller_names:
+        per_world = {wn: {n: c for n, c in cs.items() if n in controller_names} for wn, cs in per_world.items()}
+    total = sum(len(cs) for cs in per_world.values()) * len(scs) * len(b.seeds)
     k, wall0 = 0, time.monotonic()
-    for sc in scs:
-        for name, c in ctrls.items():
-            for seed in b.seeds:
-                k += 1
-                r = run(c, sc, world, b, int(seed))
-                tr = r.pop("_trace", None)
-                if int(seed) == int(b.seeds[0]):
-                    traces.setdefault(sc.name, {})[name] = tr
-                r.update(controller=name, scenario=sc.name)
-                runs.append(r)
-                if progress:
-                    fig = ("crashed: " + r["crash_reason"]) if r["crashed"] else \
-                        ", ".join(f"{f} {r[f]:.3g}" for f in FIELDS if f in r)
-                    print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {sc.name:<16} "
-                          f"{name:<14} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
+    for wn, ctrls in per_world.items():
+        link = world_link(b, wn)
+        for sc in scs:
+            for name, c in ctrls.items():
+                for seed in b.seeds:
+                    k += 1
+                    r = run(c, sc, world, b, int(seed), link)
+                    tr = r.pop("_trace", None)
+                    if int(seed) == int(b.seeds[0]):
+                        traces.setdefault(wn, {}).setdefault(sc.name, {})[name] = tr
+                    r.update(world=wn, controller=name, scenario=sc.name)
+                    runs.append(r)
+                    if progress:
+                        fig = ("crashed: " + r["crash_reason"]) if r["crashed"] else \
+                            ", ".join(f"{f} {r[f]:.3g}" for f in FIELDS if f in r)
+                        print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {wn:<10} "
+                              f"{sc.name:<16} {name:<18} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
     summary = summarise(runs)
     meta = {"seeds": [int(s) for s in b.seeds], "world": "config/paper_vehicle.yaml + config/sim_flight.yaml",
-            "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name},
+            "worlds": {wn: world_text(b, world, wn) for wn in worlds},
+            "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name,
+                      "compensated": compensated_file.name},
             "command": "quadfly bench control --out " + str(out),
             "wall_s": time.monotonic() - wall0}
     res = {"meta": meta, "runs": runs, "summary": summary}
     (out / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
     (out / "results.md").write_text(markdown(summary, meta))
-    res["plots"] = plots(traces, out)
+    res["plots"] = [f for wn, tr in traces.items() for f in plots(tr, out, f"_{wn}")]
     return res

@@ -13,6 +13,9 @@ The closed form of the roll/pitch part is Ω_d,xy = (−h·y_d, h·x_d), h = (j 
 ψ̇ e_z·z_d (that belongs to another one and is off by up to 2 rad/s on a 1 Hz circle of 0.5 m, which the
 finite-difference test found), hence the derivative of the map.
 
+    Ω̇_d  = dΩ_d/dt with ä_c = s (the reference snap), ψ̈ = 0: a second difference of the same map
+           (``body_acceleration_feedforward``)
+
 Ω_d is a feed-forward from the reference's jerk only (no derivative of the feedback terms: a
 measured-noise derivative would enter the rate loop). Tested against finite differences of q_d(t).
 """
@@ -37,6 +40,7 @@ class FlatPoint:
     jerk_enu: Vec3 = ZERO          # [m/s³]
     yaw_rad: float = 0.0           # ψ, heading of the body x axis about ENU z
     yaw_rate_rps: float = 0.0      # ψ̇ [rad/s]
+    snap_enu: Vec3 = ZERO          # [m/s⁴] (Ω̇_d feed-forward)
 
 
 def _cross(a: Vec3, b: Vec3) -> Vec3:
@@ -95,15 +99,33 @@ def attitude_from_acceleration(acc_cmd_enu: Vec3, yaw_rad: float) -> tuple[Quat,
     return qt.from_rotmat(r), (x, y, z)
 
 
+def attitude_tilt_yaw(acc_cmd_enu: Vec3, yaw_rad: float) -> tuple[Quat, tuple[Vec3, Vec3, Vec3]]:
+    """q_d = q_tilt ⊗ q_z(ψ): the shortest rotation taking e_z to the direction of ``acc_cmd_enu``, after
+    a yaw ψ about e_z; and its axes (x, y, z) in ENU. Singular only upside down. On a circle flown at
+    tilt θ and rate ω it turns the body about its z axis at the constant −ω(1 − cos θ): no yaw
+    torque in steady state, where the heading construction's body yaw rate swings (1 Hz circle of
+    0.5 m: ±11 rad/s, 111 rad/s² — 0.45 N·m of yaw torque on the paper's vehicle, ~10× what its
+    motors give at that thrust)."""
+    z, _ = _unit(acc_cmd_enu)
+    w = math.sqrt(max(0.0, 2.0 * (1.0 + z[2])))
+    qtilt = (0.5 * w, -z[1] / w, z[0] / w, 0.0) if w > 1e-9 else (0.0, 1.0, 0.0, 0.0)
+    q = qt.mul(qtilt, (math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)))
+    r = qt.to_rotmat(q)
+    return q, ((r[0][0], r[1][0], r[2][0]), (r[0][1], r[1][1], r[2][1]), (r[0][2], r[1][2], r[2][2]))
+
+
+CONSTRUCTIONS = {"heading": attitude_from_acceleration, "tilt_yaw": attitude_tilt_yaw}
+
+
 def body_rate_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, yaw_rad: float, yaw_rate_rps: float,
-                          eps_s: float = 2e-5) -> Vec3:
+                          eps_s: float = 2e-5, construction: str = "heading") -> Vec3:
     """Ω_d (body FLU) of ``attitude_from_acceleration`` while the commanded force changes at the
     reference's jerk and the heading at ψ̇: the derivative of the map along (j, ψ̇), by a central
-    difference over ±``eps_s`` (truncation O(ε²): ~1e-7 rad/s on a 1 Hz circle; rounding ~1e-11)."""
-    qa, _ = attitude_from_acceleration(tuple(a - eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)),
-                                       yaw_rad - eps_s * yaw_rate_rps)
-    qb, _ = attitude_from_acceleration(tuple(a + eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)),
-                                       yaw_rad + eps_s * yaw_rate_rps)
+    difference over ±``eps_s`` (truncation O(ε²): ~1e-7 rad/s on a 1 Hz circle; rounding ~1e-11).
+    ``construction``: a key of ``CONSTRUCTIONS``."""
+    att = CONSTRUCTIONS[construction]
+    qa, _ = att(tuple(a - eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)), yaw_rad - eps_s * yaw_rate_rps)
+    qb, _ = att(tuple(a + eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)), yaw_rad + eps_s * yaw_rate_rps)
     dq = qt.mul(qt.conj(qa), qb)
     if dq[0] < 0.0:
         dq = (-dq[0], -dq[1], -dq[2], -dq[3])
@@ -114,8 +136,39 @@ def body_rate_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, yaw_rad: float, yaw
     return (dq[1] * k, dq[2] * k, dq[3] * k)
 
 
-def desired(point: FlatPoint, acc_cmd_enu: Vec3) -> tuple[Quat, Vec3, Vec3, float]:
+def desired(point: FlatPoint, acc_cmd_enu: Vec3, construction: str = "heading") -> tuple[Quat, Vec3, Vec3, float]:
     """(q_d ENU<-FLU, Ω_d FLU, z_d ENU, |a_c|) for a commanded specific force ``acc_cmd_enu``."""
-    q, axes = attitude_from_acceleration(acc_cmd_enu, point.yaw_rad)
+    q, axes = CONSTRUCTIONS[construction](acc_cmd_enu, point.yaw_rad)
     n = math.sqrt(_dot(acc_cmd_enu, acc_cmd_enu))
-    return q, body_rate_feedforward(acc_cmd_enu, point.jerk_enu, point.yaw_rad, point.yaw_rate_rps), axes[2], n
+    return q, body_rate_feedforward(acc_cmd_enu, point.jerk_enu, point.yaw_rad, point.yaw_rate_rps,
+                                    construction=construction), axes[2], n
+
+
+def _rotvec(dq: Quat) -> Vec3:
+    """log of a unit quaternion as a rotation vector (the short way) [rad]."""
+    if dq[0] < 0.0:
+        dq = (-dq[0], -dq[1], -dq[2], -dq[3])
+    n = math.sqrt(dq[1] * dq[1] + dq[2] * dq[2] + dq[3] * dq[3])
+    if n < 1e-300:
+        return ZERO
+    k = 2.0 * math.atan2(n, dq[0]) / n
+    return (dq[1] * k, dq[2] * k, dq[3] * k)
+
+
+def body_acceleration_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, snap_enu: Vec3, yaw_rad: float,
+                                  yaw_rate_rps: float, h_s: float = 1e-3, construction: str = "heading") -> Vec3:
+    """Ω̇_d (body FLU) of the attitude ``construction`` along a_c(t) = a_c + j t + s t²/2, ψ(t) = ψ + ψ̇ t.
+
+    With q(t) = q(0) ⊗ exp(φ(t)), φ(0) = 0, the body rate is Ω = J_r(φ) φ̇ and, at t = 0, Ω̇ = φ̈ (the
+    derivative of J_r = I − ½[φ×] + … contributes ½ φ̇ × φ̇ = 0). log(q(0)* q(h)) = φ(h) and
+    log(q(−h)* q(0)) = −φ(−h), so their difference is φ(h) + φ(−h) = h² φ̈ + O(h⁴): a central second
+    difference in the body frame of q(0). Truncation ~h²/12 of ω² relative (3e-6 on a 1 Hz circle),
+    rounding ~1e-16/h² rad/s²."""
+    def q_at(t: float) -> Quat:
+        a = tuple(a0 + j * t + 0.5 * s * t * t for a0, j, s in zip(acc_cmd_enu, jerk_enu, snap_enu))
+        return CONSTRUCTIONS[construction](a, yaw_rad + yaw_rate_rps * t)[0]
+    qm, q0, qp = q_at(-h_s), q_at(0.0), q_at(h_s)
+    fwd = _rotvec(qt.mul(qt.conj(q0), qp))
+    bwd = _rotvec(qt.mul(qt.conj(qm), q0))
+    k = 1.0 / (h_s * h_s)
+    return ((fwd[0] - bwd[0]) * k, (fwd[1] - bwd[1]) * k, (fwd[2] - bwd[2]) * k)

@@ -1,8 +1,10 @@
 """Position setpoints and trajectories in world ENU (what users and ROS topics speak), time in s.
 
-Every source answers ``at(t)`` with a ``Setpoint``: position (and, where known, velocity and
-acceleration) in ENU, plus an attitude part in the paper's frames that only the paper's loop uses.
-``t`` is the time since the source started.
+Every source answers ``at(t)`` with a ``Setpoint``: position (and, where known, velocity,
+acceleration, jerk and snap) in ENU, plus an attitude part in the paper's frames that only the paper's
+loop uses. ``t`` is the time since the source started. Tracking mode feeds the jerk forward into Ω_d
+and the snap into Ω̇_d; the take-off/landing profile and the circle keep the acceleration continuous
+(a reference that stops dead at speed makes a tracking controller overshoot).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from quad_common.config import Validated, param
 from . import quaternion as qt
 from .quaternion import Quat, Vec3
 from .references import PaperLoopParams, PaperLoopReference
+from .trajectories import PhaseInOut, harmonic
 from . import frames
 
 ZERO: Vec3 = (0.0, 0.0, 0.0)
@@ -31,6 +34,7 @@ class Setpoint:
     position_control: bool = True  # False: τ_p = 0, T = m g (the paper's loop)
     segment: int = 0               # changes restart t0 of eq. 15 (within one source)
     done: bool = False             # a finite source has reached its end (and holds it)
+    snap_enu: Vec3 = ZERO          # [m/s⁴] (tracking mode: Ω̇_d feed-forward)
 
 
 class Hold:
@@ -44,7 +48,7 @@ class Hold:
 
 
 class Ramp:
-    """Straight line from a to b at constant speed (take-off, landing)."""
+    """Straight line from a to b at constant speed (take-off, landing; ``takeoff_landing_profile: ramp``)."""
 
     name = "ramp"
 
@@ -59,6 +63,56 @@ class Ramp:
             return Setpoint(self.b, done=True)
         s = t_s / self.duration_s
         return Setpoint(tuple(aa + (bb - aa) * s for aa, bb in zip(self.a, self.b)), self._v)
+
+
+class SmoothRamp:
+    """Straight line from a to b, at rest at both ends, cruising at ``speed_mps``; the speed rises and
+    falls along a quintic smootherstep v(u) = v (10u³ − 15u⁴ + 6u⁵) over T_a, so acceleration and jerk
+    are continuous and the acceleration peaks at 15 v / (8 T_a) = ``accel_mps2``. A distance too
+    short to reach the speed lowers it to √(8 a d / 15) (no cruise)."""
+
+    name = "smooth_ramp"
+
+    def __init__(self, a_enu: Vec3, b_enu: Vec3, speed_mps: float, accel_mps2: float):
+        self.a, self.b = tuple(a_enu), tuple(b_enu)
+        d = math.dist(self.a, self.b)
+        self._dir = tuple((bb - aa) / d for aa, bb in zip(self.a, self.b)) if d > 0.0 else ZERO
+        v = min(speed_mps, math.sqrt(8.0 * accel_mps2 * d / 15.0))
+        self._v = v
+        self._ta = 15.0 * v / (8.0 * accel_mps2) if v > 0.0 else 0.0
+        self._d = d
+        self.duration_s = 0.0 if d <= 0.0 else 2.0 * self._ta + (d - v * self._ta) / v
+
+    def _accel_phase(self, t: float) -> tuple[float, float, float, float, float]:
+        """Path length and its four derivatives, t in [0, T_a]."""
+        v, ta = self._v, self._ta
+        u = t / ta
+        return (v * ta * (u ** 6 - 3.0 * u ** 5 + 2.5 * u ** 4), v * (6.0 * u ** 5 - 15.0 * u ** 4 + 10.0 * u ** 3),
+                v / ta * (30.0 * u ** 4 - 60.0 * u ** 3 + 30.0 * u * u),
+                v / ta ** 2 * (120.0 * u ** 3 - 180.0 * u * u + 60.0 * u), v / ta ** 3 * (360.0 * u * u - 360.0 * u + 60.0))
+
+    def path(self, t_s: float) -> tuple[float, float, float, float, float]:
+        """s(t) along the line [m] and its derivatives up to the fourth."""
+        end, ta = self.duration_s, self._ta
+        if t_s <= 0.0:
+            return 0.0, 0.0, 0.0, 0.0, 0.0
+        if t_s >= end:
+            return self._d, 0.0, 0.0, 0.0, 0.0
+        if t_s < ta:
+            return self._accel_phase(t_s)
+        if t_s <= end - ta:
+            return self._v * ta / 2.0 + self._v * (t_s - ta), self._v, 0.0, 0.0, 0.0
+        # s(t) = d − s_acc(end − t): odd derivatives keep their sign, even ones flip
+        p, d1, d2, d3, d4 = self._accel_phase(end - t_s)
+        return self._d - p, d1, -d2, d3, -d4
+
+    def at(self, t_s: float) -> Setpoint:
+        if t_s >= self.duration_s:
+            return Setpoint(self.b, done=True)
+        p, v, acc, jerk, snap = self.path(t_s)
+        u = self._dir
+        return Setpoint(tuple(aa + p * k for aa, k in zip(self.a, u)), tuple(v * k for k in u), tuple(acc * k for k in u),
+                        tuple(jerk * k for k in u), snap_enu=tuple(snap * k for k in u))
 
 
 class Waypoints:
@@ -76,8 +130,11 @@ class Waypoints:
 
 
 class Circle:
-    """Horizontal circle at angle 0 from centre + (r, 0, 0), counter-clockwise seen from above; the
-    angular rate ramps linearly from 0 over the first period; ``climb_mps`` makes it a helix."""
+    """Horizontal circle at angle 0 from centre + (r, 0, 0), counter-clockwise seen from above;
+    ``climb_mps`` makes it a helix. The angular rate rises from 0 to 2π/period over half a period
+    (a smoothstep) and, for a finite number of revolutions, falls back to 0 the same way at the end,
+    so the reference starts and ends at rest with the acceleration continuous; jerk and snap are
+    given (``trajectories.PhaseInOut``; tracking mode feeds them into Ω_d and Ω̇_d)."""
 
     name = "circle"
 
@@ -85,45 +142,61 @@ class Circle:
                  climb_mps: float = 0.0):
         self.c, self.r, self.T, self.rev, self.climb = tuple(center_enu), radius_m, period_s, revolutions, climb_mps
         self.w = 2.0 * math.pi / period_s
-        # θ(t) = w t²/(2T) for t < T, then w (t - T/2): total angle 2π·rev at t_end.
-        self.duration_s = math.inf if revolutions <= 0 else (2 * math.pi * revolutions / self.w + self.T / 2)
-        if revolutions > 0 and self.duration_s < self.T:
-            self.duration_s = math.sqrt(2 * math.pi * revolutions * 2 * self.T / self.w)
-
-    def _theta(self, t: float) -> tuple[float, float, float]:
-        w, T = self.w, self.T
-        if t < T:
-            return w * t * t / (2 * T), w * t / T, w / T
-        return w * (t - T / 2), w, 0.0
+        self.phase = PhaseInOut(self.w, period_s / 2.0, math.inf if revolutions <= 0 else 2.0 * math.pi * revolutions)
+        self.duration_s = self.phase.duration_s
+        self._climb_per_rad = climb_mps / self.w
 
     def at(self, t_s: float) -> Setpoint:
-        done = t_s >= self.duration_s
-        t = min(t_s, self.duration_s)
-        th, dth, ddth = self._theta(t)
-        if done:
-            dth = ddth = 0.0
-        c, r = self.c, self.r
-        cs, sn = math.cos(th), math.sin(th)
-        pos = (c[0] + r * cs, c[1] + r * sn, c[2] + self.climb * t)
-        vel = (-r * sn * dth, r * cs * dth, 0.0 if done else self.climb)
-        acc = (-r * (cs * dth * dth + sn * ddth), r * (-sn * dth * dth + cs * ddth), 0.0)
-        return Setpoint(pos, vel, acc, done=done)
+        ph = self.phase.derivatives(t_s)
+        x = harmonic(self.r, 1.0, ph, cos=True)
+        y = harmonic(self.r, 1.0, ph, cos=False)
+        z = tuple(self._climb_per_rad * v for v in ph)
+        c = self.c
+        return Setpoint((c[0] + x[0], c[1] + y[0], c[2] + z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2]),
+                        (x[3], y[3], z[3]), done=t_s >= self.duration_s, snap_enu=(x[4], y[4], z[4]))
+
+
+# Hermite bases as polynomial coefficients in s (s⁰ … s⁵), in the order of the data they weigh.
+_CUBIC = ((1.0, 0.0, -3.0, 2.0), (0.0, 1.0, -2.0, 1.0), (0.0, 0.0, 3.0, -2.0), (0.0, 0.0, -1.0, 1.0))  # p0 h·v0 p1 h·v1
+_QUINTIC = ((1.0, 0.0, 0.0, -10.0, 15.0, -6.0), (0.0, 1.0, 0.0, -6.0, 8.0, -3.0),        # p0, h·v0
+            (0.0, 0.0, 0.5, -1.5, 1.5, -0.5), (0.0, 0.0, 0.0, 0.5, -1.0, 0.5),           # h²·a0, h²·a1
+            (0.0, 0.0, 0.0, -4.0, 7.0, -3.0), (0.0, 0.0, 0.0, 10.0, -15.0, 6.0))         # h·v1, p1
+
+
+def _poly_derivatives(c: tuple[float, ...], s: float) -> list[float]:
+    """The polynomial Σ c_i sⁱ and its first four derivatives in s."""
+    out = []
+    for k in range(5):
+        v = 0.0
+        for i in range(k, len(c)):
+            f = 1.0
+            for m in range(i - k + 1, i + 1):
+                f *= m
+            v += c[i] * f * s ** (i - k)
+        out.append(v)
+    return out
 
 
 class Sampled:
-    """A trajectory given as timed points (``command_trajectory``): cubic Hermite between points when
-    velocities are given, linear otherwise; holds the last point at the end."""
+    """A trajectory given as timed points (``command_trajectory``), holding the last point at the end:
+    linear between points without velocities; cubic Hermite with velocities (C¹: acceleration
+    piecewise linear, jerk piecewise constant); quintic Hermite with velocities and accelerations
+    (C²: jerk continuous, snap piecewise linear). Derivatives of the interpolant itself."""
 
     name = "trajectory"
 
-    def __init__(self, times_s: list[float], pos_enu: list[Vec3], vel_enu: list[Vec3] | None = None):
-        if not times_s or len(times_s) != len(pos_enu) or (vel_enu is not None and len(vel_enu) != len(times_s)):
-            raise ValueError("a trajectory needs as many times as points (and velocities, if any)")
+    def __init__(self, times_s: list[float], pos_enu: list[Vec3], vel_enu: list[Vec3] | None = None,
+                 acc_enu: list[Vec3] | None = None):
+        if not times_s or len(times_s) != len(pos_enu) or (vel_enu is not None and len(vel_enu) != len(times_s)) \
+                or (acc_enu is not None and (vel_enu is None or len(acc_enu) != len(times_s))):
+            raise ValueError("a trajectory needs as many times as points (and velocities, and accelerations, if any; "
+                             "accelerations only with velocities)")
         if any(b <= a for a, b in zip(times_s, times_s[1:])):
             raise ValueError("trajectory times must increase strictly")
         self.t = list(times_s)
         self.p = [tuple(p) for p in pos_enu]
         self.v = [tuple(v) for v in vel_enu] if vel_enu is not None else None
+        self.a = [tuple(a) for a in acc_enu] if acc_enu is not None else None
         self.duration_s = self.t[-1]
 
     def at(self, t_s: float) -> Setpoint:
@@ -140,11 +213,18 @@ class Sampled:
             return Setpoint(tuple(a + (b - a) * s for a, b in zip(p0, p1)),
                             tuple((b - a) / h for a, b in zip(p0, p1)))
         v0, v1 = self.v[i], self.v[i + 1]
-        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-        d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
-        pos = tuple(h00 * a + h10 * h * va + h01 * b + h11 * h * vb for a, va, b, vb in zip(p0, v0, p1, v1))
-        vel = tuple((d00 * a + d10 * h * va + d01 * b + d11 * h * vb) / h for a, va, b, vb in zip(p0, v0, p1, v1))
-        return Setpoint(pos, vel)
+        if self.a is None:
+            bases, data = _CUBIC, [p0, tuple(h * x for x in v0), p1, tuple(h * x for x in v1)]
+        else:
+            a0, a1 = self.a[i], self.a[i + 1]
+            bases = _QUINTIC
+            data = [p0, tuple(h * x for x in v0), tuple(h * h * x for x in a0), tuple(h * h * x for x in a1),
+                    tuple(h * x for x in v1), p1]
+        der = [_poly_derivatives(b, s) for b in bases]            # der[basis][k]: d^k/ds^k
+        out = []
+        for k in range(5):                                        # d^k/dt^k = h^-k d^k/ds^k
+            out.append(tuple(sum(der[j][k] * data[j][ax] for j in range(len(bases))) / h ** k for ax in range(3)))
+        return Setpoint(out[0], out[1], out[2], out[3], snap_enu=out[4])
 
 
 class PaperLoop:
@@ -179,11 +259,23 @@ class TrajectoryParams(Validated):
     circle_period_s: float = param("time of one revolution at full speed", "s", lo=0.0, lo_open=True)
     circle_revolutions: float = param("revolutions (0: forever)", "", lo=0.0)
     helix_climb_mps: float = param("climb rate of the helix", "m/s")
+    takeoff_landing_profile: str = param("shape of the take-off and landing references: 'ramp' (constant speed, "
+                                         "starts and stops dead) or 'smooth' (acceleration continuous, "
+                                         "limited to takeoff_landing_accel_mps2)", choices=("ramp", "smooth"))
+    takeoff_landing_accel_mps2: float = param("largest acceleration of the smooth take-off and landing profiles",
+                                              "m/s²", lo=0.1, hi=20.0)
     paper_loop: PaperLoopParams
 
     def _validate(self) -> None:
         if len(self.waypoints_enu_m) % 3 != 0 or not self.waypoints_enu_m:
             self._fail("waypoints_enu_m", "must hold x, y, z for at least one waypoint")
+
+
+def takeoff_landing(p: TrajectoryParams, a_enu: Vec3, b_enu: Vec3, speed_mps: float):
+    """The take-off or landing reference from a to b at ``speed_mps``, in the profile ``p`` names."""
+    if p.takeoff_landing_profile == "smooth":
+        return SmoothRamp(a_enu, b_enu, speed_mps, p.takeoff_landing_accel_mps2)
+    return Ramp(a_enu, b_enu, speed_mps)
 
 
 def make_builtin(p: TrajectoryParams, start_enu: Vec3):

@@ -17,6 +17,12 @@ What replaces what (docs/tracking-mode.md has the reasons and the measurements):
 * eq. 12's σ: bounded by sigma_max (as in paper mode), and reset with S_d (eq. 15's t0) at
   activation, after a motion-capture gap, and when the short-way sign flips (the error it integrated
   belongs to the other way round).
+* eq. 20's τ = −K_d S_r, plus (``angular_feedforward``) τ_ff = J Ω̇_d + Ω × J Ω: Ω̇_d from the
+  reference's snap (``flatness.body_acceleration_feedforward``), J the model's (``predictor``): the
+  SOSM then tracks an accelerating Ω_d without holding an error to make the torque.
+
+Delay compensation (``predictor``: the state when the command takes effect, and a lead for the
+motors) wraps this law from outside (``predictor.Compensated``), as it wraps the baselines.
 """
 from __future__ import annotations
 
@@ -28,6 +34,7 @@ from . import flatness, frames
 from . import quaternion as qt
 from .control_api import State, Target, Wrench
 from .gains import SosmGains
+from .predictor import PredictorParams
 from .quaternion import Quat, Vec3
 from .sosm import Measurement, Reference, SosmController
 
@@ -47,10 +54,21 @@ class TrackingParams(Validated):
     thrust_max_n: float = param("collective thrust the position loop may ask for; below the motors' sum, so "
                                 "that attitude keeps torque headroom", "N", lo=0.0, lo_open=True)
     short_way_hysteresis: float = param("h: the short-way sign flips when q0e crosses -h", "", lo=0.0, hi=0.5)
+    attitude_construction: str = param("q_d from the commanded force and the reference yaw: 'heading' (body x "
+                                       "in the vertical plane of the heading, Lee et al.) or 'tilt_yaw' (the "
+                                       "shortest tilt after the yaw: no yaw torque on fast circles)",
+                                       choices=tuple(flatness.CONSTRUCTIONS))
+    angular_feedforward: bool = param("add τ_ff = J Ω̇_d + Ω × J Ω (Ω̇_d from the reference's snap, J of "
+                                      "predictor.model_inertia_flu_kgm2) to the SOSM torque")
+    predictor: PredictorParams
 
     def _validate(self) -> None:
         if self.thrust_min_n >= self.thrust_max_n:
             self._fail("thrust_min_n", f"must be below thrust_max_n = {self.thrust_max_n}")
+
+
+def _matvec(m, v: Vec3) -> Vec3:
+    return tuple(m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3))
 
 
 def _clamp(x: float, m: float) -> float:
@@ -65,6 +83,7 @@ class TrackingSosm:
     def __init__(self, gains: SosmGains, params: TrackingParams):
         self.gains, self.params = gains, params
         self.sosm = SosmController(gains)
+        self._j = params.predictor.inertia
         self.reset()
 
     def reset(self) -> None:
@@ -107,11 +126,16 @@ class TrackingSosm:
         q_ia = frames.q_ia_from_q_enu_flu(s.q_enu_flu)
         meas = Measurement(frames.vec_i_from_enu(s.pos_enu), frames.vec_i_from_enu(s.vel_enu), q_ia,
                            frames.vec_a_from_flu(s.omega_flu))
+        wdot_flu = (0.0, 0.0, 0.0)
         if target.attitude is not None:          # attitude-only flight (the paper's loop): as given
             q_d_enu, w_d_flu, thrust = target.attitude.q_enu_flu, target.attitude.omega_flu, target.attitude.thrust_n
         else:
-            a_c = self.commanded_acceleration(s, target.point, dt_s)
-            q_d_enu, w_d_flu, _, _ = flatness.desired(target.point, a_c)
+            pt = target.point
+            a_c = self.commanded_acceleration(s, pt, dt_s)
+            q_d_enu, w_d_flu, _, _ = flatness.desired(pt, a_c, p.attitude_construction)
+            if p.angular_feedforward:
+                wdot_flu = flatness.body_acceleration_feedforward(a_c, pt.jerk_enu, pt.snap_enu, pt.yaw_rad,
+                                                                  pt.yaw_rate_rps, construction=p.attitude_construction)
             zb = qt.rotate(s.q_enu_flu, (0.0, 0.0, 1.0))
             thrust = g.mass_kg * sum(a * b for a, b in zip(a_c, zb))
             thrust = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
@@ -119,5 +143,12 @@ class TrackingSosm:
         ref = Reference(meas.pos_i, q_id, frames.vec_a_from_flu(w_d_flu), False, target.segment)
         out = self.sosm.step(meas, ref, dt_s)
         self.last = out
-        return Wrench(thrust, frames.vec_flu_from_a(out.tau_a), q_d_enu,
+        torque = frames.vec_flu_from_a(out.tau_a)
+        if p.angular_feedforward:
+            w = s.omega_flu
+            jw = _matvec(self._j, w)
+            jwd = _matvec(self._j, wdot_flu)
+            torque = (torque[0] + jwd[0] + w[1] * jw[2] - w[2] * jw[1], torque[1] + jwd[1] + w[2] * jw[0] - w[0] * jw[2],
+                      torque[2] + jwd[2] + w[0] * jw[1] - w[1] * jw[0])
+        return Wrench(thrust, torque, q_d_enu,
                       {"q0e": out.q0e, "s_q": out.s_q, "sigma": out.sigma, "flips": self.flips})

@@ -1,0 +1,98 @@
+# The controller node (sosm_controller) in TRACKING mode at the 75 Hz motion-capture rate: the paper's
+# SOSM attitude loop (eqs. 7-20) driven by q_d and Omega_d from the reference trajectory (flatness),
+# with a position loop instead of eqs. 38/44 (docs/tracking-mode.md). Check the margins with
+#   ./quadfly gains check --controller config/controller_tracking_75hz.yaml --rate 75 --latency 0.01 --motor-lag 0.03
+sosm_controller:
+  ros__parameters:
+    rigid_body: quad
+    watchdog_period_s: 0.01
+    diagnostics_period_s: 1.0
+    publish_internal_signals: true
+    mode: tracking                      # paper: eqs. 38/44 as written | tracking: docs/tracking-mode.md
+    input:
+      world_frame_id: world
+      velocity_source: twist            # twist | pose_difference (mocap servers without velocities)
+      twist_angular_frame: world        # world | body: frame of the twist's angular velocity
+      pair_tolerance_s: 0.002
+      velocity_filter_tau_s: 0.02
+      max_quaternion_norm_error: 0.05
+      max_sample_gap_s: 0.1
+    gains:
+      kd_diag: [0.04, 0.04, 0.06]       # K_d [N m s/rad]: K_d T/J ~ 0.25 at 75 Hz (0.08 flies the 1 Hz circle better, but its delay margin is 6 ms)
+      gamma_diag: [0.001, 0.001, 0.001]
+      alpha: 12.0
+      k_sd: 50.0                        # S_d fades within ~4 samples at 75 Hz
+      sigma_max: 10.0                   # |gamma sigma| <= 0.01 rad/s
+      k1: 0.02
+      k2: 0.02
+      k1_bar: 0.02
+      k2_bar: 0.02
+      l1: 4.0
+      l2: 4.0
+      mass_kg: 0.422
+      gravity_mps2: 9.81
+    tracking:
+      kp_diag: [6.0, 6.0, 8.0]          # [1/s^2]
+      kv_diag: [4.0, 4.0, 5.0]          # [1/s]
+      ki_diag: [1.0, 1.0, 2.0]          # [1/s^3]: absorbs a mass or thrust-calibration error
+      integral_max_mps2: 4.0            # a 40 % thrust shortfall (mass, calibration)
+      integral_zone_m: [0.1, 0.1, 0.5]  # x/y: a 1 m step does not wind it up; z: a 30 % mass error does wind it
+      tilt_max_rad: 1.2
+      thrust_min_n: 0.5
+      thrust_max_n: 10.5                # of 4 x 3.105 N: ~15 % kept for torque
+      short_way_hysteresis: 0.05
+      attitude_construction: heading    # heading (Lee et al.) | tilt_yaw (no yaw torque on fast circles)
+      angular_feedforward: true         # true: tau += J dOmega_d/dt + Omega x J Omega (the reference's snap)
+      predictor:                        # delay compensation (quad_sosm_control/predictor.py); off: as before
+        enabled: true
+        mocap_latency_s: 0.010          # capture -> controller
+        link_latency_s: 0.025           # controller -> vehicle (radio), one way
+        act_time_s: 0.0
+        horizon_max_s: 0.06
+        step_s: 0.0025
+        model_inertia_flu_kgm2: [2.098e-3, -6.3577538e-5, 2.002648e-6, -6.3577538e-5, 2.102e-3, 2.86186e-7,
+                                 2.002648e-6, 2.86186e-7, 4.068e-3]
+        motor_time_constant_s: 0.03
+        motor_lead_gain_max: 2.0        # 1: no lead
+        disturbance_observer: false     # estimate the acceleration the model misses (mass error, wind)
+        disturbance_tau_s: 0.1
+        disturbance_max_mps2: 5.0
+        thrust_efficiency_tau_s: 0.5
+        thrust_efficiency_bound: 1.5
+    supervisor:
+      arm_mocap_max_age_s: 0.1
+      ground_height_m: 0.0
+      takeoff_height_m: 1.0
+      takeoff_speed_mps: 0.5
+      takeoff_tolerance_m: 0.05
+      landing_speed_mps: 0.4
+      landing_target_below_m: 0.2
+      landed_height_m: 0.05
+      landed_speed_mps: 0.1
+      landed_hold_s: 0.5
+      level_after_s: 0.1                # stage 1: level and hold
+      descend_after_s: 0.5              # stage 2: controlled descent
+      motors_off_after_s: 2.5           # stage 3: motors off
+      descent_accel_mps2: 1.0
+      thrust_min_n: 0.0
+      thrust_max_n: 12.0
+      torque_max_nm: [0.5, 0.5, 0.1]
+    trajectory:
+      type: none                        # none | hover | waypoints | circle | helix | paper_loop
+      hover_enu_m: [0.0, 0.0, 1.0]
+      waypoints_enu_m: [1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0]
+      waypoint_hold_s: 4.0
+      circle_center_enu_m: [0.0, 0.0, 1.0]
+      circle_radius_m: 0.5
+      circle_period_s: 10.0
+      circle_revolutions: 1.0
+      helix_climb_mps: 0.05
+      takeoff_landing_profile: smooth      # ramp: constant speed | smooth: acceleration continuous
+      takeoff_landing_accel_mps2: 1.0
+      paper_loop:
+        rise_height_m: 10.0
+        loop_start_s: 14.0
+        loop_rate_hz: 5.0
+        loop_count: 4
+        loop_axis: x
+        recover_height_m: 6.0
