@@ -42,7 +42,7 @@ sosm_controller:
       thrust_max_n: 10.5                # of 4 x 3.105 N: ~15 % kept for torque
       short_way_hysteresis: 0.05
       attitude_construction: heading    # heading (Lee et al.) | tilt_yaw (no yaw torque on fast circles)
-      angular_feedforward: false        # true: tau += J dOmega_d/dt + Omega x J Omega (the reference's snap)
+      angular_feedforward: false        # true: tau += J dOmega_d/dt + Omega_d x J Omega_d (the reference's snap)
       predictor:                        # delay compensation (quad_sosm_control/predictor.py); off: as before
         enabled: false
         mocap_latency_s: 0.010          # capture -> controller

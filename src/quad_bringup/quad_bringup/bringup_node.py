@@ -222,7 +222,7 @@ class MissionNode(Node):
             m.header.stamp = self.get_clock().now().to_msg()
             m.header.frame_id = "world"
             m.joint_names = ["base_link"]
-            for t, p, v in zip(a.times_s, a.points_enu, a.vels_enu):
+            for k, (t, p, v) in enumerate(zip(a.times_s, a.points_enu, a.vels_enu)):
                 pt = MultiDOFJointTrajectoryPoint()
                 tr = Transform()
                 tr.translation.x, tr.translation.y, tr.translation.z = p
@@ -230,6 +230,10 @@ class MissionNode(Node):
                 tw = Twist()
                 tw.linear.x, tw.linear.y, tw.linear.z = v
                 pt.transforms, pt.velocities, pt.time_from_start = [tr], [tw], _duration(t)
+                if a.accs_enu:
+                    ta = Twist()
+                    ta.linear.x, ta.linear.y, ta.linear.z = a.accs_enu[k]
+                    pt.accelerations = [ta]
                 m.points.append(pt)
             self.pub_traj.publish(m)
         else:

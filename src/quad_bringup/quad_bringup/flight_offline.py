@@ -93,7 +93,8 @@ class OfflineFlight:
         if a.kind == "pose":
             return c.set_pose_setpoint(a.pos_enu, now)
         if a.kind == "trajectory":
-            return c.set_trajectory(Sampled(list(a.times_s), list(a.points_enu), list(a.vels_enu)), now, now)
+            return c.set_trajectory(Sampled(list(a.times_s), list(a.points_enu), list(a.vels_enu),
+                                            list(a.accs_enu) or None), now, now)
         if a.kind == "land":
             return c.land(now)
         if a.kind == "disarm":

@@ -64,6 +64,7 @@ class Action:
     times_s: tuple = ()
     points_enu: tuple = ()
     vels_enu: tuple = ()
+    accs_enu: tuple = ()
 
 
 class Mission:
@@ -141,7 +142,7 @@ class Mission:
                 self._stage, self._t_stage = "circle", now
                 self._begin("circle", now, ref=lambda t, c=c: c.at(t).pos_enu)
                 return [Action("trajectory", times_s=tuple(ts), points_enu=tuple(s.pos_enu for s in sps),
-                               vels_enu=tuple(s.vel_enu for s in sps))]
+                               vels_enu=tuple(s.vel_enu for s in sps), accs_enu=tuple(s.acc_enu for s in sps))]
             return []
         if st == "circle":
             if now - self._t_stage >= p.circle().duration_s:

@@ -18,9 +18,10 @@ from . import frames
 from .gains import SosmGains
 from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, TwistIn
 from .quaternion import Vec3
-from .setpoints import Hold, Ramp, Sampled, Setpoint, TrajectoryParams, make_builtin
+from .setpoints import Hold, Sampled, Setpoint, TrajectoryParams, make_builtin, takeoff_landing
 from .control_api import AttitudeTarget, State, Target
 from .flatness import FlatPoint
+from .predictor import Compensated, Predictor
 from .sosm import Measurement, Output, Reference, SosmController
 from .supervisor import AIRBORNE, Failsafe, FlightState, Supervisor, SupervisorParams
 from .tracking import TrackingParams, TrackingSosm
@@ -69,6 +70,11 @@ class FlightCore:
         self.tracker = TrackingSosm(params.gains, params.tracking) if params.mode == "tracking" else None
         # one SOSM state either way: tracking mode drives the same attitude law
         self.sosm = self.tracker.sosm if self.tracker is not None else SosmController(params.gains)
+        # tracking mode: the law acts on the state when its command takes effect (tracking.predictor; with
+        # it disabled and no lead, the law's own command exactly); every command sent goes into its history
+        self.compensated = None if self.tracker is None else Compensated(self.tracker, Predictor(
+            params.tracking.predictor, params.gains.mass_kg, params.gains.gravity_mps2,
+            params.supervisor.ground_height_m))
         self._source = Hold(ZERO)
         self._source_name = "hold"
         self._source_t0 = 0.0
@@ -88,6 +94,12 @@ class FlightCore:
         self.sosm.set_gains(params.gains)
         if self.tracker is not None:
             self.tracker.gains, self.tracker.params = params.gains, params.tracking
+            self.compensated.predictor.set_params(params.tracking.predictor)
+
+    def set_link_latency(self, latency_s: float | None) -> bool:
+        """The radio's measured one-way latency (the bridge's vehicle_state.link_latency_s) replaces the
+        configured one in the predictor; None: back to it. False: refused (not finite or out of range)."""
+        return self.compensated is not None and self.compensated.predictor.set_measured_link_latency(latency_s)
 
     # --- time and state ---------------------------------------------------------------------
     @property
@@ -125,7 +137,8 @@ class FlightCore:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
-            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.stamp_s)
+            self._start(takeoff_landing(self.params.trajectory, (x, y, z), target, p.takeoff_speed_mps),
+                        self.input.last.stamp_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
         return ok, why
 
@@ -134,13 +147,14 @@ class FlightCore:
         if ok:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
-            self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m),
-                             p.landing_speed_mps), self.input.last.stamp_s)
+            self._start(takeoff_landing(self.params.trajectory, (x, y, z),
+                                        (x, y, p.ground_height_m - p.landing_target_below_m), p.landing_speed_mps),
+                        self.input.last.stamp_s)
         return ok, why
 
     def emergency_stop(self, now_s: float) -> tuple[tuple[bool, str], Command]:
         res = self.supervisor.emergency_stop(now_s)
-        return res, self._zero(now_s, "off")
+        return res, self._zero(now_s, "off", sent_s=now_s)
 
     def set_pose_setpoint(self, pos_enu: Vec3, now_s: float) -> tuple[bool, str]:
         if self.state is not FlightState.FLYING:
@@ -169,18 +183,22 @@ class FlightCore:
     def command_trajectory(self, msg, now_s: float) -> tuple[bool, str]:
         """A command_trajectory message: anything shaped like trajectory_msgs/MultiDOFJointTrajectory
         (the node's rclpy message, or the same message decoded from a bag). Starts at its header
-        stamp (now when zero); velocities are used when every point has one."""
+        stamp (now when zero); velocities are used when every point has one, and accelerations as well
+        when every point also has one (quintic Hermite: jerk and snap for the feed-forward)."""
         try:
             times = [stamp_to_s(pt.time_from_start) for pt in msg.points]
             pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
                    for pt in msg.points]
-            vel = None
+            vel = acc = None
             if all(len(pt.velocities) for pt in msg.points):
                 vel = [(pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z)
                        for pt in msg.points]
-            if not all(math.isfinite(v) for pt in pos for v in pt):
+                if all(len(pt.accelerations) for pt in msg.points):
+                    acc = [(pt.accelerations[0].linear.x, pt.accelerations[0].linear.y, pt.accelerations[0].linear.z)
+                           for pt in msg.points]
+            if not all(math.isfinite(v) for pts in (pos, vel or (), acc or ()) for pt in pts for v in pt):
                 raise ValueError("non-finite point")
-            traj = Sampled(times, pos, vel)
+            traj = Sampled(times, pos, vel, acc)
         except (IndexError, ValueError) as e:
             self.refused_setpoints += 1
             return False, str(e)
@@ -210,13 +228,13 @@ class FlightCore:
         fs = self.supervisor.watchdog(now_s, self.mocap_age_s(now_s), self._last_z())
         if fs is Failsafe.LEVEL_HOLD:
             g = self.params.gains
-            return self._emit(now_s, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
+            return self._emit(now_s, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level", sent_s=now_s)
         if fs is Failsafe.DESCEND:
             g = self.params.gains
             return self._emit(now_s, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
-                              ZERO, "failsafe_descend")
+                              ZERO, "failsafe_descend", sent_s=now_s)
         if before is not self.state:      # disarmed by the watchdog: say so to the motors at once
-            return self._zero(now_s, "off")
+            return self._zero(now_s, "off", sent_s=now_s)
         return None
 
     # --- the loop ---------------------------------------------------------------------------
@@ -237,7 +255,9 @@ class FlightCore:
         if dt > self.params.input.max_sample_gap_s:
             self._reset_law()
             dt = 0.0
-        sp = self._source.at(st.stamp_s - self._source_t0)
+        # tracking mode: the reference at the instant the command takes effect (0 without the predictor)
+        ahead = self.compensated.lookahead_s(dt) if self.compensated is not None else 0.0
+        sp = self._source.at(st.stamp_s + ahead - self._source_t0)
         if sup.state is FlightState.TAKING_OFF and sp.done:
             tol = self.params.supervisor.takeoff_tolerance_m
             if abs(st.pos_enu[2] - sp.pos_enu[2]) < tol:
@@ -256,8 +276,9 @@ class FlightCore:
             g = self.params.gains
             att = None if sp.position_control else AttitudeTarget(
                 frames.q_enu_flu_from_q_ia(sp.q_id), frames.vec_flu_from_a(sp.omega_d_a), g.mass_kg * g.gravity_mps2)
-            w = self.tracker.step(State(st.pos_enu, st.vel_enu, st.q_enu_flu, st.omega_flu),
-                                  Target(FlatPoint(sp.pos_enu, sp.vel_enu, sp.acc_enu, sp.jerk_enu), att, segment), dt)
+            w = self.compensated.step(State(st.pos_enu, st.vel_enu, st.q_enu_flu, st.omega_flu),
+                                      Target(FlatPoint(sp.pos_enu, sp.vel_enu, sp.acc_enu, sp.jerk_enu,
+                                                       snap_enu=sp.snap_enu), att, segment), dt, st.stamp_s)
             out, thrust, torque = self.tracker.last, w.thrust_n, w.torque_flu
         else:
             meas = Measurement(frames.vec_i_from_enu(st.pos_enu), frames.vec_i_from_enu(st.vel_enu),
@@ -279,8 +300,16 @@ class FlightCore:
         else:
             self.sosm.reset()
 
+    def _sent(self, stamp_s: float, sent_s: float | None, thrust: float, torque: Vec3) -> None:
+        """Every command into the predictor's history; one answering a pose leaves the controller the
+        motion capture's latency after the pose's capture (its stamp), a watchdog one at ``sent_s``."""
+        if self.compensated is not None:
+            if sent_s is None:
+                sent_s = stamp_s + self.params.tracking.predictor.mocap_latency_s
+            self.compensated.record(thrust, torque, sent_s)
+
     def _emit(self, stamp_s: float, thrust: float, torque: Vec3, source: str, out: Output | None = None,
-              ref_pos: Vec3 | None = None) -> Command:
+              ref_pos: Vec3 | None = None, sent_s: float | None = None) -> Command:
         p = self.params.supervisor
         t = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
         lim = p.torque_max_nm
@@ -288,8 +317,10 @@ class FlightCore:
         sat = t != thrust or tq != tuple(torque)
         self.saturated += sat
         self.commands += 1
+        self._sent(stamp_s, sent_s, t, tq)
         return Command(stamp_s, t, tq, source, self.state, self.supervisor.failsafe, out, ref_pos, sat)
 
-    def _zero(self, stamp_s: float, source: str) -> Command:
+    def _zero(self, stamp_s: float, source: str, sent_s: float | None = None) -> Command:
         self.commands += 1
+        self._sent(stamp_s, sent_s, 0.0, ZERO)
         return Command(stamp_s, 0.0, ZERO, source, self.state, self.supervisor.failsafe)

@@ -101,12 +101,16 @@ class Predictor:
 
     def __init__(self, params: PredictorParams, mass_kg: float, gravity_mps2: float,
                  ground_z_enu_m: float = -math.inf):
-        self.params = params
         self.mass_kg, self.gravity_mps2, self.ground_z = mass_kg, gravity_mps2, ground_z_enu_m
-        self._j = params.inertia
-        self._jinv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(np.array(self._j)))
+        self.set_params(params)
         self.measured_link_latency_s: float | None = None
         self.reset()
+
+    def set_params(self, params: PredictorParams) -> None:
+        """Swap the parameters between two samples; the memory is kept."""
+        self.params = params
+        self._j = params.inertia
+        self._jinv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(np.array(self._j)))
 
     def reset(self) -> None:
         """Forget the commands sent (a new flight)."""

@@ -17,9 +17,11 @@ What replaces what (docs/tracking-mode.md has the reasons and the measurements):
 * eq. 12's σ: bounded by sigma_max (as in paper mode), and reset with S_d (eq. 15's t0) at
   activation, after a motion-capture gap, and when the short-way sign flips (the error it integrated
   belongs to the other way round).
-* eq. 20's τ = −K_d S_r, plus (``angular_feedforward``) τ_ff = J Ω̇_d + Ω × J Ω: Ω̇_d from the
+* eq. 20's τ = −K_d S_r, plus (``angular_feedforward``) τ_ff = J Ω̇_d + Ω_d × J Ω_d: Ω̇_d from the
   reference's snap (``flatness.body_acceleration_feedforward``), J the model's (``predictor``): the
-  SOSM then tracks an accelerating Ω_d without holding an error to make the torque.
+  SOSM then tracks an accelerating Ω_d without holding an error to make the torque. The gyroscopic
+  term uses Ω_d, not the measured Ω (noise-free, like the rest of the feed-forward; with the measured
+  rate the nutation of the paper's 5 Hz loop fed back through it and the loop crashed in 3 of 3 seeds).
 
 Delay compensation (``predictor``: the state when the command takes effect, and a lead for the
 motors) wraps this law from outside (``predictor.Compensated``), as it wraps the baselines.
@@ -58,7 +60,7 @@ class TrackingParams(Validated):
                                        "in the vertical plane of the heading, Lee et al.) or 'tilt_yaw' (the "
                                        "shortest tilt after the yaw: no yaw torque on fast circles)",
                                        choices=tuple(flatness.CONSTRUCTIONS))
-    angular_feedforward: bool = param("add τ_ff = J Ω̇_d + Ω × J Ω (Ω̇_d from the reference's snap, J of "
+    angular_feedforward: bool = param("add τ_ff = J Ω̇_d + Ω_d × J Ω_d (Ω̇_d from the reference's snap, J of "
                                       "predictor.model_inertia_flu_kgm2) to the SOSM torque")
     predictor: PredictorParams
 
@@ -83,7 +85,6 @@ class TrackingSosm:
     def __init__(self, gains: SosmGains, params: TrackingParams):
         self.gains, self.params = gains, params
         self.sosm = SosmController(gains)
-        self._j = params.predictor.inertia
         self.reset()
 
     def reset(self) -> None:
@@ -145,9 +146,10 @@ class TrackingSosm:
         self.last = out
         torque = frames.vec_flu_from_a(out.tau_a)
         if p.angular_feedforward:
-            w = s.omega_flu
-            jw = _matvec(self._j, w)
-            jwd = _matvec(self._j, wdot_flu)
+            w = w_d_flu              # the reference's: noise-free, like Ω_d and Ω̇_d
+            j = p.predictor.inertia
+            jw = _matvec(j, w)
+            jwd = _matvec(j, wdot_flu)
             torque = (torque[0] + jwd[0] + w[1] * jw[2] - w[2] * jw[1], torque[1] + jwd[1] + w[2] * jw[0] - w[0] * jw[2],
                       torque[2] + jwd[2] + w[0] * jw[1] - w[1] * jw[0])
         return Wrench(thrust, torque, q_d_enu,
