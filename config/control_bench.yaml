@@ -28,6 +28,7 @@ quadfly_bench_control:
     link_latency_s: 0.025             # the realistic world's radio (SiK/XBee at 57 600 baud): 25 ms one way,
     link_jitter_s: 0.005              #   +- 5 ms (uniform), in order,
     link_loss: 0.01                   #   1 % of the commands lost (the ideal_10ms world has no radio)
+    horizon_bounds_s: [0.0, 0.02, 0.03, 0.06]   # the compensated set's horizon cut to these (0.06: not cut)
     crash_error_m: 2.0                # a position error beyond this (or ground contact, or a non-finite
                                       # command) is a crash
 
@@ -43,6 +44,8 @@ lee_se3:
     kw_rad_s: [18.0, 18.0, 12.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: heading    # heading | tilt_yaw
+    angular_feedforward: false        # Ω̇_d = 0, as RotorPy
 
 cascaded_pid:
   ros__parameters:
@@ -61,6 +64,7 @@ cascaded_pid:
     rate_max_rps: [35.0, 35.0, 10.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: heading
 
 lee_se3_pred:
   ros__parameters:
@@ -74,6 +78,8 @@ lee_se3_pred:
     kw_rad_s: [18.0, 18.0, 12.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: tilt_yaw   # as the compensated tracking set
+    angular_feedforward: true
 
 cascaded_pid_pred:
   ros__parameters:
@@ -92,3 +98,4 @@ cascaded_pid_pred:
     rate_max_rps: [35.0, 35.0, 10.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: tilt_yaw

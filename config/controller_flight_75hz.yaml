@@ -1,7 +1,11 @@
 # The controller node (sosm_controller) for flights at the 75 Hz motion-capture rate.
 # Gains: the paper's law with a gain set for 75 Hz, 10 ms latency and 30 ms motor lag; check it with
 #   ./quadfly gains check --gains config/controller_flight_75hz.yaml --rate 75 --latency 0.01 --motor-lag 0.03
-# (docs/flight-gains.md). The paper's 1 kHz gains diverge at this rate.
+#   measured: spectral radius 0.979, least damping 0.68, delay margin 67 ms
+# and behind a radio (25 ms one way: the realistic world, docs/tracking-mode.md), what HIL flies by default:
+#   ./quadfly gains check --gains config/controller_flight_75hz.yaml --rate 75 --latency 0.01 --link-latency 0.025 --motor-lag 0.03
+#   measured: spectral radius 0.980, least damping 0.36, delay margin 42 ms
+# (docs/flight-gains.md; test_margins checks these). The paper's 1 kHz gains diverge at this rate.
 sosm_controller:
   ros__parameters:
     rigid_body: quad

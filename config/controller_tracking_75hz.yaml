@@ -2,6 +2,9 @@
 # SOSM attitude loop (eqs. 7-20) driven by q_d and Omega_d from the reference trajectory (flatness),
 # with a position loop instead of eqs. 38/44 (docs/tracking-mode.md). Check the margins with
 #   ./quadfly gains check --controller config/controller_tracking_75hz.yaml --rate 75 --latency 0.01 --motor-lag 0.03
+#   measured: spectral radius 0.971, least damping 0.37, delay margin 26 ms
+# (test_margins checks these). Behind a radio use controller_tracking_75hz_radio.yaml: with 25 ms more this
+# set has a damping ratio of 0.02.
 sosm_controller:
   ros__parameters:
     rigid_body: quad

@@ -1,7 +1,11 @@
-# The controller node (sosm_controller) in TRACKING mode at the 75 Hz motion-capture rate: the paper's
-# SOSM attitude loop (eqs. 7-20) driven by q_d and Omega_d from the reference trajectory (flatness),
-# with a position loop instead of eqs. 38/44 (docs/tracking-mode.md). Check the margins with
-#   ./quadfly gains check --controller config/controller_tracking_75hz.yaml --rate 75 --latency 0.01 --motor-lag 0.03
+# The controller node (sosm_controller) in TRACKING mode for a ground-station loop with a radio: motion
+# capture at 75 Hz with 10 ms latency, a SiK/XBee link at 57 600 baud (25 +- 5 ms one way, 1 % loss),
+# motors with a 30 ms lag. The tracking law (docs/tracking-mode.md) acts on the state predicted for the
+# instant its command takes effect (tracking.predictor: the delays, the vehicle model, the motor lead,
+# the disturbance observer), with the tilt-then-yaw attitude and the snap fed forward. Check it with
+#   ./quadfly gains check --controller config/controller_tracking_75hz_radio.yaml --rate 75 --latency 0.01 --link-latency 0.025 --motor-lag 0.03
+#   measured: spectral radius 0.974, least damping 0.19, delay margin 32 ms
+# (test_margins checks these). Requires the twist's angular velocity in the world frame (vrpn_mocap's).
 sosm_controller:
   ros__parameters:
     rigid_body: quad
@@ -18,9 +22,9 @@ sosm_controller:
       max_quaternion_norm_error: 0.05
       max_sample_gap_s: 0.1
     gains:
-      kd_diag: [0.04, 0.04, 0.06]       # K_d [N m s/rad]: K_d T/J ~ 0.25 at 75 Hz (0.08 flies the 1 Hz circle better, but its delay margin is 6 ms)
+      kd_diag: [0.05, 0.05, 0.075]      # K_d [N m s/rad]: K_d T/J ~ 0.3 at 75 Hz; the delay the predictor takes out allows it
       gamma_diag: [0.001, 0.001, 0.001]
-      alpha: 12.0
+      alpha: 17.0                       # 20 flies the 1 Hz circle 0.5 cm closer, but leaves 27 ms of delay margin
       k_sd: 50.0                        # S_d fades within ~4 samples at 75 Hz
       sigma_max: 10.0                   # |gamma sigma| <= 0.01 rad/s
       k1: 0.02
@@ -32,8 +36,8 @@ sosm_controller:
       mass_kg: 0.422
       gravity_mps2: 9.81
     tracking:
-      kp_diag: [6.0, 6.0, 8.0]          # [1/s^2]
-      kv_diag: [4.0, 4.0, 5.0]          # [1/s]
+      kp_diag: [16.0, 16.0, 20.8]       # [1/s^2]: a 1 N gust within 3 cm RMS, the 1 m step settled in 1.4 s
+      kv_diag: [7.0, 7.0, 8.75]         # [1/s]
       ki_diag: [1.0, 1.0, 2.0]          # [1/s^3]: absorbs a mass or thrust-calibration error
       integral_max_mps2: 4.0            # a 40 % thrust shortfall (mass, calibration)
       integral_zone_m: [0.1, 0.1, 0.5]  # x/y: a 1 m step does not wind it up; z: a 30 % mass error does wind it
@@ -41,7 +45,7 @@ sosm_controller:
       thrust_min_n: 0.5
       thrust_max_n: 10.5                # of 4 x 3.105 N: ~15 % kept for torque
       short_way_hysteresis: 0.05
-      attitude_construction: heading    # heading (Lee et al.) | tilt_yaw (no yaw torque on fast circles)
+      attitude_construction: tilt_yaw   # heading (Lee et al.) | tilt_yaw (no yaw torque on fast circles)
       angular_feedforward: true         # true: tau += J dOmega_d/dt + Omega_d x J Omega_d (the reference's snap)
       predictor:                        # delay compensation (quad_sosm_control/predictor.py); off: as before
         enabled: true
@@ -54,8 +58,8 @@ sosm_controller:
                                  2.002648e-6, 2.86186e-7, 4.068e-3]
         motor_time_constant_s: 0.03
         motor_lead_gain_max: 2.0        # 1: no lead
-        disturbance_observer: false     # estimate the acceleration the model misses (mass error, wind)
-        disturbance_tau_s: 0.1
+        disturbance_observer: true      # estimate the acceleration the model misses (mass error, wind)
+        disturbance_tau_s: 0.12
         disturbance_max_mps2: 5.0
         thrust_efficiency_tau_s: 0.5
         thrust_efficiency_bound: 1.5

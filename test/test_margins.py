@@ -1,12 +1,13 @@
 """The margin analysis against closed forms and against closed-loop simulation (a second method)."""
 import dataclasses
+import re
 
 import numpy as np
 import pytest
 
 from helpers import CONFIG, ctrl_params, sim_params
 from quad_bringup import config
-from quad_bringup.margins import LoopSpec, SampledLoop, analyse, margins
+from quad_bringup.margins import LoopSpec, SampledLoop, analyse, delay_margin, margins
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +67,37 @@ def test_linear_verdict_agrees_with_simulating_the_same_map(veh):
         return np.linalg.norm(x[10:13]) > 1e-4
     assert not grows(0.9 * hi)
     assert grows(1.1 * hi)
+
+
+# Every shipped gain set states the check it passes and what it measured, in its header; the numbers in
+# docs/flight-gains.md and docs/tracking-mode.md are these.
+CHECK = re.compile(r"quadfly gains check --(gains|controller) config/(\S+) --rate (\S+) --latency (\S+)"
+                   r"(?: --link-latency (\S+))? --motor-lag (\S+)\n#\s+measured: spectral radius ([\d.]+), "
+                   r"least damping ([\d.]+), delay margin (\d+) ms")
+SHIPPED = sorted(CONFIG.glob("controller_*.yaml")) + [CONFIG / "paper_gains_1khz.yaml"]
+STATED = [(p, m) for p in SHIPPED for m in CHECK.finditer(p.read_text())]
+
+
+def test_every_shipped_gain_set_states_its_check():
+    assert {p for p, _ in STATED} == set(SHIPPED)
+
+
+@pytest.mark.parametrize("path,m", STATED, ids=[f"{p.name}@{m.group(5) or 0}" for p, m in STATED])
+def test_each_shipped_gain_set_has_the_margins_it_states(veh, path, m):
+    """At the rate, latencies and motor lag its header names: stable, with the spectral radius and the
+    least damping it states, and at least its stated delay margin (to the 1 ms it is rounded down to)."""
+    kind, name, rate, lat, link, lag, rho, zeta, dm_ms = m.groups()
+    assert name == path.name
+    if kind == "controller":
+        c = config.load_controller([path])
+        gains, tracking = c.gains, (c.tracking if c.mode == "tracking" else None)
+    else:
+        gains, tracking = config.load_gains(path), None
+    sp = dataclasses.replace(spec(veh, float(rate), float(lat), float(lag)), link_latency_s=float(link or 0.0))
+    r = analyse(sp, gains, tracking)
+    assert r["stable"]
+    assert r["spectral_radius"] == pytest.approx(float(rho), abs=0.002)
+    assert r["min_damping_ratio"] == pytest.approx(float(zeta), abs=0.01)
+    hi = 2e-3 * float(dm_ms) + 0.01
+    dm = delay_margin(sp, gains, tracking, hi=hi, iters=int(np.ceil(np.log2(hi / 2e-4))))
+    assert float(dm_ms) * 1e-3 <= dm < (float(dm_ms) + 1.5) * 1e-3

@@ -237,3 +237,56 @@ def test_the_margin_check_covers_the_tracking_sets():
     assert res["stable"] and res["min_damping_ratio"] > 0.3              # measured 0.37
     fast = dataclasses.replace(TRACKING.gains, kd_diag=tuple(4 * k for k in TRACKING.gains.kd_diag))
     assert not margins.analyse(spec, fast, TRACKING.tracking)["stable"]  # K_d x4 is past the edge (x2.8)
+
+
+# --- the realistic world: radio 25 ± 5 ms, 1 % loss, and the delay-compensated gain set ----------------
+
+RADIO_FILE = CONFIG / "controller_tracking_75hz_radio.yaml"
+
+
+def _compensated(link_latency_s=None):
+    comp = cb.controllers(BENCH, CONFIG / "controller_tracking_75hz.yaml", CONFIG / "controller_flight_75hz.yaml",
+                          RADIO_FILE, 0.025 if link_latency_s is None else link_latency_s)
+    return comp["sosm_tracking_pred"]
+
+
+def test_compensated_tracking_follows_the_0_3hz_circle_in_the_realistic_world(bench_world):
+    """The issue's target, ≤ 1.5 cm RMS after the ramp-in (measured 0.5 cm over 3 seeds: the predictor takes
+    the 35 ms of latency and the half sample out, the lead the motors' 30 ms; the rest is noise and the
+    ± 5 ms the predictor does not know). Today's set in the same world: ~1 cm, and Lee SE(3) with its
+    10 ms gains loses the vehicle."""
+    b, world, scs = bench_world
+    link = cb.world_link(b, "realistic")
+    r = cb.run(_compensated(), scs["circle_0.3hz"], world, b, 1, link)
+    assert not r["crashed"] and r["rms_m"] < 0.015 and abs(r["radius_m"] - 0.5) < 0.01
+    lee = cb.run(LeeSe3(from_params(LeeParams, node_params(BENCH, "lee_se3"))), scs["circle_0.3hz"], world, b, 1, link)
+    assert lee["crashed"]
+
+
+def test_compensated_tracking_step_meets_overshoot_and_settling_in_the_realistic_world(bench_world):
+    """The issue's targets: ≤ 2 % overshoot, 2 % settling ≤ 1.5 s (measured 1.2 %, 1.40 s)."""
+    b, world, scs = bench_world
+    r = cb.run(_compensated(), scs["step_1m"], world, b, 2, cb.world_link(b, "realistic"))
+    assert not r["crashed"] and r["overshoot_pct"] <= 2.0 and r["settling_s"] <= 1.5
+
+
+def test_flight_core_with_the_compensated_set_flies_the_standard_mission_and_takes_off_smoothly():
+    """The node's core with the radio gain set (its predictor told the offline world's link, none): the
+    mission succeeds and the smooth take-off (acceleration continuous, at rest at 1 m) overshoots the
+    hover height by < 2 cm (measured 0.6; the constant-speed ramp that stops dead at 0.5 m/s: ~9 cm in
+    tracking mode). The sim publishes the angular velocity in world frame, as vrpn_mocap does and as
+    this file expects."""
+    import dataclasses
+    ctrl = config.load_controller([RADIO_FILE])
+    pp = dataclasses.replace(ctrl.tracking.predictor, link_latency_s=0.0)
+    ctrl = dataclasses.replace(ctrl, tracking=dataclasses.replace(ctrl.tracking, predictor=pp))
+    f = OfflineFlight(sim_params(twist_angular_frame="world"), ctrl)
+    m = f.fly_mission(mission_params())
+    s = m.summary()
+    assert s["result"] == "success", s
+    ph = {p["name"]: p for p in s["phases"]}
+    assert ph["circle"]["rms_m"] < 0.01 and ph["hover"]["rms_m"] < 0.02
+    t = np.array(f.log.t_s)
+    z = np.array(f.log.pos_enu)[:, 2]
+    hover = (t >= ph["takeoff"]["start_s"]) & (t <= ph["hover"]["start_s"] + ph["hover"]["duration_s"])
+    assert z[hover].max() < 1.02

@@ -47,9 +47,11 @@ def _fly(args) -> int:
     ctrl_files = args.controller or [d / "controller_flight_75hz.yaml"]
     hil = None
     if args.hil:
-        hil = fly.HilSpec(link=args.link, baud=args.baud, loss=args.loss, latency_s=args.latency,
-                          jitter_s=args.jitter, corruption=args.corruption, garbage_per_s=args.garbage,
-                          shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding)
+        radio = {k: v for k, v in (("loss", args.loss), ("latency_s", args.latency), ("jitter_s", args.jitter))
+                 if v is not None}
+        hil = fly.HilSpec(link=args.link, baud=args.baud, corruption=args.corruption, garbage_per_s=args.garbage,
+                          shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding,
+                          **radio)
     s = fly.fly(Path(args.out), sim_files, ctrl_files, args.mission or d / "mission.yaml", args.domain_id,
                 args.timeout, progress=not args.quiet, hil=hil, key_file=Path(args.key_file) if args.key_file else None,
                 record=not args.no_record, recorder_files=args.recorder)
@@ -82,7 +84,7 @@ def _gains(args) -> int:
     motors = config.load_sim_node([args.vehicle or d / "paper_vehicle.yaml", args.sim or d / "sim_flight.yaml"]).motors
     import dataclasses
     motors = dataclasses.replace(motors, time_constant_s=args.motor_lag)
-    spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors)
+    spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors, args.link_latency)
     res = margins.margins(spec, gains, tracking)
     print(json.dumps(res, indent=2))
     if args.json:
@@ -97,7 +99,8 @@ def _bench(args) -> int:
         bench.print_bridge(res)
     elif args.bench_cmd == "control":
         from .control_bench import bench_control
-        res = bench_control(Path(args.out), args.bench_file, args.tracking, args.paper, args.only, not args.quiet)
+        res = bench_control(Path(args.out), args.bench_file, args.tracking, args.paper, args.only, not args.quiet,
+                            args.compensated, tuple(args.worlds))
         print(Path(args.out, "results.md").read_text())
         print(f"results.json, results.md and plots in {args.out}/", file=sys.stderr)
         return 0
@@ -138,9 +141,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "onboard PWM stage (the sim in real time)")
     h.add_argument("--link", choices=("udp", "serial"), default="udp", help="udp, or a pty serial pair via the shaper")
     h.add_argument("--baud", type=int, default=57600, help="serial: baud rate the shaper imposes")
-    h.add_argument("--loss", type=float, default=0.0, help="shaper: probability a frame is lost")
-    h.add_argument("--latency", type=float, default=0.0, help="shaper: one-way latency [s]")
-    h.add_argument("--jitter", type=float, default=0.0, help="shaper: extra latency in [0, jitter] [s]")
+    # the link defaults are a realistic radio (fly.HilSpec): 0.020 + [0, 0.010] s one way, 1 % loss
+    h.add_argument("--loss", type=float, help="shaper: probability a frame is lost (default 0.01)")
+    h.add_argument("--latency", type=float, help="shaper: one-way latency [s] (default 0.020: with the jitter, the "
+                   "25 ± 5 ms of a SiK/XBee radio at 57 600 baud)")
+    h.add_argument("--jitter", type=float, help="shaper: extra latency in [0, jitter] [s] (default 0.010)")
     h.add_argument("--corruption", type=float, default=0.0, help="shaper: probability a frame has a bit flipped")
     h.add_argument("--garbage", type=float, default=0.0, help="shaper: garbage bursts per second")
     h.add_argument("--no-shaper", action="store_true", help="udp: bridge straight to the stage")
@@ -155,11 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)
-    s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency and motor lag")
+    s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency, radio latency "
+                        "and motor lag (and the file's delay compensation)")
     s.add_argument("--gains", help="params file with the sosm_controller gains (paper mode)")
     s.add_argument("--controller", help="a whole sosm_controller params file: checked in its mode (paper or tracking)")
     s.add_argument("--rate", type=float, required=True, help="controller rate [Hz]")
     s.add_argument("--latency", type=float, default=0.0, help="motion-capture latency [s]")
+    s.add_argument("--link-latency", type=float, default=0.0, help="radio latency, controller to vehicle, one way [s] "
+                   "(a compensated tracking file keeps its own configured delays: the delay margin is beyond both)")
     s.add_argument("--motor-lag", type=float, default=0.0, help="motor time constant [s]")
     s.add_argument("--vehicle", help="params file with the vehicle (default config/paper_vehicle.yaml)")
     s.add_argument("--sim", help="params file with the motor geometry (default config/sim_flight.yaml)")
@@ -193,11 +201,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--commands", type=int, default=5000)
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
-    s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID")
+    s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID, with and "
+                        "without delay compensation, in the realistic world (radio) and the 10 ms one")
     s.add_argument("--out", required=True, help="output directory: results.json, results.md, plots")
     s.add_argument("--bench-file", help="scenarios and baseline gains (default config/control_bench.yaml)")
     s.add_argument("--tracking", help="tracking-mode controller file (default config/controller_tracking_75hz.yaml)")
     s.add_argument("--paper", help="paper-mode controller file (default config/controller_flight_75hz.yaml)")
+    s.add_argument("--compensated", help="tracking-mode file with delay compensation, whose predictor the compensated "
+                   "baselines share (default config/controller_tracking_75hz_radio.yaml)")
+    s.add_argument("--worlds", nargs="+", choices=("realistic", "ideal_10ms"), default=["realistic", "ideal_10ms"],
+                   help="worlds to fly (default both)")
     s.add_argument("--only", nargs="+", help="scenarios whose name contains one of these")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_bench)

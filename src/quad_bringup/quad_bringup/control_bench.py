@@ -83,6 +83,9 @@ class BenchParams(Validated):
     link_latency_s: float = param("realistic world: the radio's one-way latency (mean)", "s", lo=0.0, hi=0.3)
     link_jitter_s: float = param("realistic world: the latency varies uniformly by ± this", "s", lo=0.0, hi=0.1)
     link_loss: float = param("realistic world: probability that a command is lost on the radio", "", lo=0.0, hi=0.5)
+    horizon_bounds_s: tuple[float, ...] = param("realistic world: the compensated tracking set flown with its prediction "
+                                                "horizon cut to each of these, right and wrong model", "s",
+                                                lo=0.0, hi=0.2)
 
     def _validate(self) -> None:
         if self.link_jitter_s > self.link_latency_s:
@@ -460,6 +463,53 @@ def plots(traces: dict, out: Path, suffix: str = "") -> list[str]:
     return files
 
 
+HORIZON_SCENARIOS = ("circle_0.3hz", "robust_model")
+
+
+def horizon_effect(b: BenchParams, world: SimParams, scs: list[Scenario], compensated_file: Path, progress: bool) -> dict:
+    """The compensated tracking set in the realistic world with its horizon bound at each of
+    ``horizon_bounds_s``, with the disturbance observer off (the model error unseen) and on; on the
+    0.3 Hz circle with the right model and with the wrong one (mass +30 %, inertia ×1.5)."""
+    base = _tracking(compensated_file)
+    link = world_link(b, "realistic")
+    by_name = {s.name: s for s in scs}
+    rows = []
+    for bound in b.horizon_bounds_s:
+        for observer in (False, True):
+            pp = dataclasses.replace(base.params.predictor, link_latency_s=link.latency_s, horizon_max_s=bound,
+                                     disturbance_observer=observer)
+            law = TrackingSosm(base.gains, dataclasses.replace(base.params, predictor=pp))
+            c = Compensated(law, Predictor(pp, base.gains.mass_kg, base.gains.gravity_mps2))
+            for name in HORIZON_SCENARIOS:
+                rs = [run(c, by_name[name], world, b, int(seed), link) for seed in b.seeds]
+                for r in rs:
+                    r.pop("_trace", None)
+                ok = [r["rms_m"] for r in rs if not r["crashed"]]
+                rows.append({"horizon_max_s": bound, "observer": observer, "scenario": name,
+                             "crashed": sum(r["crashed"] for r in rs), "rms_m_median": float(np.median(ok)) if ok else None,
+                             "horizon_s": c.lookahead_s(1.0 / world.mocap.rate_hz)})
+                if progress:
+                    print(f"[bench control] horizon bound {bound * 1e3:3.0f} ms, observer {'on ' if observer else 'off'} "
+                          f"{name:<14}: {rows[-1]['rms_m_median']}", file=sys.stderr, flush=True)
+    return {"rows": rows, "file": compensated_file.name}
+
+
+def horizon_markdown(h: dict) -> str:
+    lines = [f"### The horizon bound (`{h['file']}`, realistic world): 0.3 Hz circle RMS [cm], median of the seeds", "",
+             "| horizon bound [ms] | horizon flown [ms] | observer | right model | mass +30 %, inertia ×1.5 |",
+             "|---|---|---|---|---|"]
+    cells: dict = {}
+    for r in h["rows"]:
+        v = "✗" if r["rms_m_median"] is None else f"{r['rms_m_median'] * 100:.1f}"
+        if r["crashed"] and r["rms_m_median"] is not None:
+            v += f" ✗{r['crashed']}"
+        cells.setdefault((r["horizon_max_s"], r["observer"], r["horizon_s"]), {})[r["scenario"]] = v
+    for (bound, obs, hz), d in cells.items():
+        lines.append(f"| {bound * 1e3:.0f} | {hz * 1e3:.1f} | {'on' if obs else 'off'} | {d.get('circle_0.3hz', '—')} | "
+                     f"{d.get('robust_model', '—')} |")
+    return "\n".join(lines) + "\n"
+
+
 def world_text(b: BenchParams, world: SimParams, name: str) -> str:
     m, mp = world.mocap, world.motors
     k = world_link(b, name)
@@ -508,14 +558,17 @@ def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=Non
                         print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {wn:<10} "
                               f"{sc.name:<16} {name:<18} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
     summary = summarise(runs)
+    horizon = None
+    if "realistic" in worlds and all(n in {s.name for s in scs} for n in HORIZON_SCENARIOS) and not controller_names:
+        horizon = horizon_effect(b, world, scs, compensated_file, progress)
     meta = {"seeds": [int(s) for s in b.seeds], "world": "config/paper_vehicle.yaml + config/sim_flight.yaml",
             "worlds": {wn: world_text(b, world, wn) for wn in worlds},
             "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name,
                       "compensated": compensated_file.name},
             "command": "quadfly bench control --out " + str(out),
             "wall_s": time.monotonic() - wall0}
-    res = {"meta": meta, "runs": runs, "summary": summary}
+    res = {"meta": meta, "runs": runs, "summary": summary, "horizon_bound": horizon}
     (out / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
-    (out / "results.md").write_text(markdown(summary, meta))
+    (out / "results.md").write_text(markdown(summary, meta) + ("\n" + horizon_markdown(horizon) if horizon else ""))
     res["plots"] = [f for wn, tr in traces.items() for f in plots(tr, out, f"_{wn}")]
     return res

@@ -53,15 +53,20 @@ def free_udp_port() -> int:
     return port
 
 
+# The default link of a HIL flight is a realistic radio (a SiK/XBee at 57 600 baud): one way 25 ± 5 ms
+# (the shaper's fixed latency plus a uniform extra in [0, jitter]: 20 + [0, 10] ms), 1 % of the frames lost.
+RADIO_LATENCY_S, RADIO_JITTER_S, RADIO_LOSS = 0.020, 0.010, 0.01
+
+
 @dataclass(frozen=True)
 class HilSpec:
     """Hardware in the loop: controller -> bridge -> MAVLink -> [shaper] -> onboard stage -> sim."""
 
     link: str = "udp"              # udp | serial (a pty pair through the shaper, at ``baud``)
     baud: int = 57600
-    loss: float = 0.0
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
+    loss: float = RADIO_LOSS
+    latency_s: float = RADIO_LATENCY_S
+    jitter_s: float = RADIO_JITTER_S
     corruption: float = 0.0
     garbage_per_s: float = 0.0
     shaper: bool = True            # udp may go direct; serial always needs the shaper (it makes the ptys)

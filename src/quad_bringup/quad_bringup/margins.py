@@ -225,13 +225,21 @@ def margins(spec: LoopSpec, gains: SosmGains, tracking: TrackingParams | None = 
         res["position_gain_factor_range"] = _scale_search(
             lambda c: _stable(spec, gains, dataclasses.replace(tracking, kp_diag=tuple(c * k for k in tracking.kp_diag),
                                                                kv_diag=tuple(c * k for k in tracking.kv_diag))))
-    lo, hi = 0.0, 0.2
-    if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + hi), gains, tracking):
-        res["delay_margin_s"] = hi
-    else:
-        for _ in range(10):
-            m = 0.5 * (lo + hi)
-            lo, hi = (m, hi) if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + m), gains, tracking) \
-                else (lo, m)
-        res["delay_margin_s"] = lo
+    res["delay_margin_s"] = delay_margin(spec, gains, tracking)
     return res
+
+
+def delay_margin(spec: LoopSpec, gains: SosmGains, tracking: TrackingParams | None = None, hi: float = 0.2,
+                 iters: int = 10) -> float:
+    """The latency that can be added to ``spec``'s (capture to effect; a compensated law is not told)
+    with the loop still stable, by bisection to hi / 2^iters; 0 if it is not stable to begin with."""
+    if not _stable(spec, gains, tracking):
+        return 0.0
+    if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + hi), gains, tracking):
+        return hi
+    lo = 0.0
+    for _ in range(iters):
+        m = 0.5 * (lo + hi)
+        lo, hi = (m, hi) if _stable(dataclasses.replace(spec, latency_s=spec.latency_s + m), gains, tracking) \
+            else (lo, m)
+    return lo

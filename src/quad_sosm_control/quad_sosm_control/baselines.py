@@ -3,7 +3,8 @@
 
 * ``LeeSe3``: the geometric tracking controller on SE(3) of Lee, Leok & McClamroch (CDC 2010), in
   the z-up form RotorPy, RotorS and Crazyswarm2 fly; it is given the vehicle's mass and full inertia
-  tensor (its model terms Ω × JΩ and the Ω_d transport term use them; Ω̇_d is taken as 0, as RotorPy).
+  tensor (its model terms Ω × JΩ and the Ω_d transport term use them; Ω̇_d is taken as 0, as RotorPy,
+  unless ``angular_feedforward``: then from the reference's snap).
 * ``CascadedPid``: PX4-style cascade: position P -> velocity PID (with feed-forward) -> thrust
   vector -> attitude P (quaternion error) -> body-rate PID, torque out; model-free except the mass
   in the thrust (as PX4's hover thrust).
@@ -52,6 +53,9 @@ class LeeParams(Validated):
     kw_rad_s: Vec3 = param("k_Ω / J: angular acceleration per rate error", "1/s", lo=0.0, lo_open=True)
     tilt_max_rad: float = param("largest commanded tilt", "rad", lo=0.05, hi=1.4)
     thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True)
+    attitude_construction: str = param("R_d from the force and the heading: 'heading' (b1_d projected, Lee et al.) "
+                                       "or 'tilt_yaw' (flatness.attitude_tilt_yaw)", choices=tuple(flatness.CONSTRUCTIONS))
+    angular_feedforward: bool = param("Ω̇_d from the reference's snap in M (false: Ω̇_d = 0, as RotorPy)")
 
     def _validate(self) -> None:
         if len(self.inertia_flu_kgm2) != 9:
@@ -75,6 +79,7 @@ class LeeSe3:
     def step(self, s: State, target: Target, dt_s: float) -> Wrench:
         p = self.p
         R = qt.to_rotmat(s.q_enu_flu)
+        wd_dot = (0.0, 0.0, 0.0)
         if target.attitude is not None:
             q_d, w_d, thrust = target.attitude.q_enu_flu, target.attitude.omega_flu, target.attitude.thrust_n
         else:
@@ -82,7 +87,10 @@ class LeeSe3:
             a = [ref.acc_enu[i] + p.kx[i] * (ref.pos_enu[i] - s.pos_enu[i]) + p.kv[i] * (ref.vel_enu[i] - s.vel_enu[i])
                  for i in range(3)]
             f = flatness.limit_specific_force((a[0], a[1], a[2] + p.gravity_mps2), p.gravity_mps2, p.tilt_max_rad)
-            q_d, w_d, _, _ = flatness.desired(target.point, f)
+            q_d, w_d, _, _ = flatness.desired(target.point, f, p.attitude_construction)
+            if p.angular_feedforward:
+                wd_dot = flatness.body_acceleration_feedforward(f, ref.jerk_enu, ref.snap_enu, ref.yaw_rad,
+                                                                ref.yaw_rate_rps, construction=p.attitude_construction)
             b3 = (R[0][2], R[1][2], R[2][2])
             thrust = min(p.thrust_max_n, max(0.0, p.mass_kg * sum(a * b for a, b in zip(f, b3))))
         Rd = qt.to_rotmat(q_d)
@@ -95,7 +103,8 @@ class LeeSe3:
         eW = tuple(a - b for a, b in zip(w, wd_b))
         Jw = _matvec(self.J, w)
         gyro = _cross(w, Jw)
-        transport = _matvec(self.J, _cross(w, wd_b))       # J (Ω^ RᵀR_d Ω_d), Ω̇_d = 0
+        # J (Ω^ RᵀR_d Ω_d − RᵀR_d Ω̇_d)
+        transport = _matvec(self.J, tuple(a - b for a, b in zip(_cross(w, wd_b), _matvec(Et, wd_dot))))
         M = tuple(-self.kR[i] * eR[i] - self.kW[i] * eW[i] + gyro[i] - transport[i] for i in range(3))
         return Wrench(thrust, M, q_d)
 
@@ -117,6 +126,8 @@ class PidParams(Validated):
     rate_max_rps: Vec3 = param("rate setpoint limit", "rad/s", lo=0.0, lo_open=True)
     tilt_max_rad: float = param("largest commanded tilt", "rad", lo=0.05, hi=1.4)
     thrust_max_n: float = param("collective thrust ceiling", "N", lo=0.0, lo_open=True)
+    attitude_construction: str = param("attitude setpoint from the thrust vector and the heading: 'heading' or "
+                                       "'tilt_yaw' (flatness.CONSTRUCTIONS)", choices=tuple(flatness.CONSTRUCTIONS))
 
 
 class CascadedPid:
@@ -148,7 +159,7 @@ class CascadedPid:
                 self._vi[i] = min(p.vel_i_max_mps2, max(-p.vel_i_max_mps2, self._vi[i] + p.vel_i[i] * e * dt_s))
                 acc.append(ref.acc_enu[i] + p.vel_p[i] * e + self._vi[i] - p.vel_d[i] * dv[i])
             f = flatness.limit_specific_force((acc[0], acc[1], acc[2] + p.gravity_mps2), p.gravity_mps2, p.tilt_max_rad)
-            q_d, _ = flatness.attitude_from_acceleration(f, ref.yaw_rad)
+            q_d, _ = flatness.CONSTRUCTIONS[p.attitude_construction](f, ref.yaw_rad)
             w_ff = (0.0, 0.0, ref.yaw_rate_rps)
             zb = qt.rotate(s.q_enu_flu, (0.0, 0.0, 1.0))
             thrust = min(p.thrust_max_n, max(0.0, p.mass_kg * sum(a * b for a, b in zip(f, zb))))
