@@ -215,9 +215,11 @@ def test_tracking_mode_step_meets_overshoot_and_settling(bench_world):
 
 def test_flight_core_in_tracking_mode_flies_the_standard_mission():
     """The node's core (supervisor, take-off, setpoints, landing) in tracking mode: the mission
-    succeeds; its slow circle is flown within 3 cm RMS (measured 1.5) where the paper's mode lags
-    19 cm. Hover is looser than in paper mode (3.5 cm RMS, 9 cm max, measured): the take-off ramp
-    stops dead at 0.5 m/s and tracking mode, which follows the ramp's velocity, overshoots it."""
+    succeeds; its slow circle is flown within 3 cm RMS (measured 0.2: the trajectory's accelerations
+    make a quintic Hermite, fed forward) where the paper's mode lags 19 cm. Hover is looser than in
+    paper mode (3.5 cm RMS, 9 cm max, measured): this file keeps the constant-speed take-off ramp, which
+    stops dead at 0.5 m/s, and tracking mode, which follows the ramp's velocity, overshoots it (the
+    smooth profile: 0.3 cm, test_flight_core_with_the_compensated_set_...)."""
     f = OfflineFlight(sim_params(), TRACKING)
     s = f.fly_mission(mission_params()).summary()
     assert s["result"] == "success", s
@@ -273,7 +275,7 @@ def test_compensated_tracking_step_meets_overshoot_and_settling_in_the_realistic
 def test_flight_core_with_the_compensated_set_flies_the_standard_mission_and_takes_off_smoothly():
     """The node's core with the radio gain set (its predictor told the offline world's link, none): the
     mission succeeds and the smooth take-off (acceleration continuous, at rest at 1 m) overshoots the
-    hover height by < 2 cm (measured 0.6; the constant-speed ramp that stops dead at 0.5 m/s: ~9 cm in
+    hover height by < 2 cm (measured 0.16; the constant-speed ramp that stops dead at 0.5 m/s: 9.3 cm in
     tracking mode). The sim publishes the angular velocity in world frame, as vrpn_mocap does and as
     this file expects."""
     import dataclasses
@@ -285,7 +287,7 @@ def test_flight_core_with_the_compensated_set_flies_the_standard_mission_and_tak
     s = m.summary()
     assert s["result"] == "success", s
     ph = {p["name"]: p for p in s["phases"]}
-    assert ph["circle"]["rms_m"] < 0.01 and ph["hover"]["rms_m"] < 0.02
+    assert ph["circle"]["rms_m"] < 0.01 and ph["hover"]["rms_m"] < 0.01          # measured 0.24 and 0.17 cm
     t = np.array(f.log.t_s)
     z = np.array(f.log.pos_enu)[:, 2]
     hover = (t >= ph["takeoff"]["start_s"]) & (t <= ph["hover"]["start_s"] + ph["hover"]["duration_s"])
