@@ -72,9 +72,9 @@ lee_se3_pred:
     gravity_mps2: 9.81
     inertia_flu_kgm2: [2.098e-3, -6.3577538e-5, 2.002648e-6, -6.3577538e-5, 2.102e-3, 2.86186e-7,
                        2.002648e-6, 2.86186e-7, 4.068e-3]
-    kx: [6.0, 6.0, 8.0]
-    kv: [4.0, 4.0, 5.0]
-    kr_rad_s2: [150.0, 150.0, 60.0]   # K_R = this x J: ω_n ≈ 12 rad/s, what 75 Hz + 40 ms of lag allow
+    kx: [16.0, 16.0, 20.8]            # the compensated SOSM set's position gains; with the predictor taking the delay
+    kv: [7.0, 7.0, 8.75]              #   out; k_R, k_W = 300, 25 fly the 1 Hz circle in 1.7 cm but crash with 30 ms more
+    kr_rad_s2: [150.0, 150.0, 60.0]
     kw_rad_s: [18.0, 18.0, 12.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
