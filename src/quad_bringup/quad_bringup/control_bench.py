@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import platform
 import random
 import sys
 import time
@@ -250,6 +251,7 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int, l
     t_end = t0 + sc.duration_s
     last_stamp = None
     rows = []                    # t, truth xyz, ref xyz, att err, q_w..z truth
+    step_s = []                  # wall time of each controller step (speed is reported, never asserted)
     crashed, why = False, ""
     dt_plant = w.plant_dt_s
     while sim.t_s < t_end - 1e-9 and not crashed:
@@ -265,7 +267,9 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int, l
             tgt = sc.target(ta) if ta >= 0 else (
                 Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
             omega = qt.rotate(qt.conj(smp.q_wb), smp.omega) if world_omega else smp.omega
+            t_step = time.perf_counter()
             cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega), tgt, dt)
+            step_s.append(time.perf_counter() - t_step)
             if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
                 crashed, why = True, "non-finite command"
                 break
@@ -285,7 +289,8 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int, l
             elif sc.kind != "loop" and err > b.crash_error_m:      # the loop's recovery starts 4 m off
                 crashed, why = True, f"error {err:.2f} m"
     a = np.array(rows)
-    out = {"seed": int(seed), "crashed": crashed, "crash_reason": why, "_trace": a if len(a) else None}
+    out = {"seed": int(seed), "crashed": crashed, "crash_reason": why, "_trace": a if len(a) else None,
+           "step_us_p50": float(np.median(step_s) * 1e6) if step_s else math.nan}
     if crashed:
         out["crash_time_s"] = float(a[-1, 0]) if len(a) else 0.0
     if not len(a) or (crashed and sc.kind != "loop"):
@@ -386,6 +391,10 @@ def markdown(summary: dict, meta: dict) -> str:
     lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
     for wn, sm in summary.items():
         lines += [f"### World `{wn}`: {meta['worlds'][wn]}", ""] + _table(sm) + [""]
+    steps = meta.get("step_us_p50", {})
+    if steps:
+        lines += ["Controller step, median over all runs (wall time on the machine that ran it, "
+                  f"{meta.get('machine', '')}) [µs]: " + ", ".join(f"{c} {v:.0f}" for c, v in steps.items()), ""]
     return "\n".join(lines)
 
 
@@ -566,6 +575,9 @@ def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=Non
             "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name,
                       "compensated": compensated_file.name},
             "command": "quadfly bench control --out " + str(out),
+            "machine": f"{platform.machine()}, Python {platform.python_version()}",
+            "step_us_p50": {c: float(np.median([r["step_us_p50"] for r in runs if r["controller"] == c]))
+                            for c in dict.fromkeys(r["controller"] for r in runs)},
             "wall_s": time.monotonic() - wall0}
     res = {"meta": meta, "runs": runs, "summary": summary, "horizon_bound": horizon}
     (out / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
