@@ -150,7 +150,10 @@ class Predictor:
 
     # --- commands and the motor model ---------------------------------------------------------
     def record(self, thrust_n: float, torque_flu: Vec3, sent_s: float) -> None:
-        """A command as it was sent (after any limits), at ``sent_s`` on the stamp clock."""
+        """A command as it was sent (after any limits), at ``sent_s`` on the stamp clock. The motor
+        estimate is committed to the capture this command answers (what is older is folded into it), so
+        the history stays as short as the delay, also while nothing is predicted (on the ground)."""
+        self.motor_at(sent_s - self.params.mocap_latency_s)
         t = sent_s + self.link_latency_s + self.params.act_time_s
         if self._eff and t < self._eff[-1]:
             t = self._eff[-1]                 # a link does not reorder (a shorter latency estimate)
