@@ -91,11 +91,6 @@ class PredictorParams(Validated):
         return ((j[0], j[1], j[2]), (j[3], j[4], j[5]), (j[6], j[7], j[8]))
 
 
-def _matvec(m, v: Vec3) -> Vec3:
-    return (m[0][0] * v[0] + m[0][1] * v[1] + m[0][2] * v[2], m[1][0] * v[0] + m[1][1] * v[1] + m[1][2] * v[2],
-            m[2][0] * v[0] + m[2][1] * v[1] + m[2][2] * v[2])
-
-
 class Predictor:
     """Command history, motor model and rigid-body prediction (see the module docstring)."""
 
@@ -109,8 +104,8 @@ class Predictor:
     def set_params(self, params: PredictorParams) -> None:
         """Swap the parameters between two samples; the memory is kept."""
         self.params = params
-        self._j = params.inertia
-        self._jinv = tuple(tuple(float(v) for v in row) for row in np.linalg.inv(np.array(self._j)))
+        self._j = tuple(float(v) for v in params.model_inertia_flu_kgm2)                 # row-major
+        self._jinv = tuple(float(v) for v in np.linalg.inv(np.array(params.inertia)).ravel())
 
     def reset(self) -> None:
         """Forget the commands sent (a new flight)."""
@@ -215,10 +210,16 @@ class Predictor:
         dj = 0.5 * (w * oy + k * ox - i * oz)
         dk = 0.5 * (w * oz + i * oy - j * ox)
         # J Ω̇ = τ − Ω × J Ω
-        h = _matvec(self._j, (ox, oy, oz))
-        r = (tau[0] - (oy * h[2] - oz * h[1]), tau[1] - (oz * h[0] - ox * h[2]), tau[2] - (ox * h[1] - oy * h[0]))
-        dom = _matvec(self._jinv, r)
-        return (vx, vy, vz, ax, ay, az, dw, di, dj, dk, dom[0], dom[1], dom[2])
+        m = self._j
+        hx = m[0] * ox + m[1] * oy + m[2] * oz
+        hy = m[3] * ox + m[4] * oy + m[5] * oz
+        hz = m[6] * ox + m[7] * oy + m[8] * oz
+        rx = tau[0] - (oy * hz - oz * hy)
+        ry = tau[1] - (oz * hx - ox * hz)
+        rz = tau[2] - (ox * hy - oy * hx)
+        n = self._jinv
+        return (vx, vy, vz, ax, ay, az, dw, di, dj, dk, n[0] * rx + n[1] * ry + n[2] * rz,
+                n[3] * rx + n[4] * ry + n[5] * rz, n[6] * rx + n[7] * ry + n[8] * rz)
 
     def _rk4(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
         f = self._deriv
