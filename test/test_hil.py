@@ -5,7 +5,9 @@ Tolerances, stated: the bridge's thrust calibration differs from the vehicle's t
 ~1 % per motor (as on a real vehicle). The front/back imbalance is a constant pitch torque
 d ≈ 2 mN·m that the paper's position torque (eq. 38, no integral) balances with an offset
 d/k̄2 ≈ 0.1 m (measured 0.11 m); 5 % loss and 10 ms latency add little. So: hover RMS and each
-waypoint's settled error ≤ 0.2 m, the vehicle never lost, the mission completed.
+waypoint's settled error ≤ 0.2 m, the vehicle never lost, the mission completed. The link is a realistic
+radio unless a test says otherwise (fly.HilSpec's defaults: 20 + [0, 10] ms one way, 1 % loss); the
+paper-mode flight set keeps ζ 0.36 and 42 ms of delay margin behind it (docs/flight-gains.md).
 """
 import json
 import math
@@ -45,7 +47,7 @@ def check_tracking(s):
 
 
 def test_hil_mission_over_udp_with_5pct_loss_and_10ms_latency(tmp_path, monkeypatch):
-    out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", loss=0.05, latency_s=0.01))
+    out, s, rec = fly_hil(tmp_path, monkeypatch, fly.HilSpec(link="udp", loss=0.05, latency_s=0.01, jitter_s=0.0))
     ph = check_tracking(s)
     d = s["diagnostics"]
     link, sim = d["quad_bridge: link"], d["quad_sim: simulator"]
