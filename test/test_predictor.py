@@ -273,3 +273,16 @@ def test_the_radio_gain_set_is_compensated_as_stated():
     pp = RADIO.tracking.predictor
     assert pp.enabled and pp.link_latency_s == 0.025 and pp.mocap_latency_s == 0.010
     assert RADIO.input.twist_angular_frame == "world"
+
+
+def test_flight_core_takes_a_measured_link_latency_in_tracking_mode_only():
+    from quad_sosm_control.flight_core import FlightCore
+    core = FlightCore(RADIO)
+    dt = 1 / 75
+    assert core.compensated.lookahead_s(dt) == pytest.approx(MOCAP + LINK + dt / 2)
+    assert core.set_link_latency(0.04)
+    assert core.compensated.lookahead_s(dt) == pytest.approx(MOCAP + 0.04 + dt / 2)
+    assert not core.set_link_latency(math.inf)
+    assert core.set_link_latency(None) and core.compensated.lookahead_s(dt) == pytest.approx(MOCAP + LINK + dt / 2)
+    paper = FlightCore(config.load_controller([CONFIG / "controller_flight_75hz.yaml"]))
+    assert paper.compensated is None and not paper.set_link_latency(0.04)      # paper mode stays the paper
