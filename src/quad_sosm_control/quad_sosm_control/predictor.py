@@ -9,8 +9,9 @@ on a state ~50 ms old (at 75 Hz with a 25 ms radio: ~20° of phase at 1 Hz). ``P
 * keeps the commands already sent, each with the instant it takes effect (sent + link latency +
   act time), and a model of the motors' output (first-order lag τ_m on the body wrench, exact
   exponential between the instants a command changes);
-* ``predict``: from the last accepted sample, integrates the rigid body (``Model``: m, g, full J;
-  RK4 with the motor output held over each step, thrust ≥ 0, a ground plane) under those commands
+* ``predict``: from the last accepted sample, integrates the rigid body (the model: m and g of the
+  law, the full J of ``model_inertia_flu_kgm2``; RK4 with the motor output held over each step,
+  thrust ≥ 0, a ground plane) under those commands
   over the horizon H = mocap latency + link latency + act time + half the sample interval, bounded by
   ``horizon_max_s`` (a wrong model errs with H²: a 30 % mass error is a 0.3 g acceleration error);
 * a disturbance estimate (``disturbance_observer``): the acceleration the model misses — a mass or
