@@ -272,23 +272,22 @@ def test_compensated_tracking_step_meets_overshoot_and_settling_in_the_realistic
     assert not r["crashed"] and r["overshoot_pct"] <= 2.0 and r["settling_s"] <= 1.5
 
 
-def test_flight_core_with_the_compensated_set_flies_the_standard_mission_and_takes_off_smoothly():
-    """The node's core with the radio gain set (its predictor told the offline world's link, none): the
-    mission succeeds and the smooth take-off (acceleration continuous, at rest at 1 m) overshoots the
-    hover height by < 2 cm (measured 0.16; the constant-speed ramp that stops dead at 0.5 m/s: 9.3 cm in
-    tracking mode). The sim publishes the angular velocity in world frame, as vrpn_mocap does and as
-    this file expects."""
-    import dataclasses
-    ctrl = config.load_controller([RADIO_FILE])
-    pp = dataclasses.replace(ctrl.tracking.predictor, link_latency_s=0.0)
-    ctrl = dataclasses.replace(ctrl, tracking=dataclasses.replace(ctrl.tracking, predictor=pp))
-    f = OfflineFlight(sim_params(twist_angular_frame="world"), ctrl)
-    m = f.fly_mission(mission_params())
-    s = m.summary()
+def test_flight_core_with_the_compensated_set_flies_the_standard_mission_behind_the_radio():
+    """The node's core with the radio gain set, the commands through the realistic world's radio (25 ± 5 ms,
+    1 % loss; quad_bringup.radio): the mission succeeds, the slow circle within 3 cm RMS (the issue's HIL
+    target; measured 0.6 cm) and the smooth take-off (acceleration continuous, at rest at 1 m) overshoots
+    the hover height by < 2 cm (measured 0.2; the constant-speed ramp that stops dead at 0.5 m/s: 9.3 cm in
+    tracking mode without the radio). The sim publishes the angular velocity in world frame, as
+    vrpn_mocap does and as this file expects."""
+    from quad_bringup.radio import Link
+    f = OfflineFlight(sim_params(twist_angular_frame="world"), config.load_controller([RADIO_FILE]),
+                      link=Link(0.025, 0.005, 0.01), seed=1)
+    s = f.fly_mission(mission_params()).summary()
     assert s["result"] == "success", s
     ph = {p["name"]: p for p in s["phases"]}
-    assert ph["circle"]["rms_m"] < 0.01 and ph["hover"]["rms_m"] < 0.01          # measured 0.24 and 0.17 cm
+    assert ph["circle"]["rms_m"] < 0.03 and ph["hover"]["rms_m"] < 0.02           # measured 0.61 and 0.70 cm
     t = np.array(f.log.t_s)
     z = np.array(f.log.pos_enu)[:, 2]
     hover = (t >= ph["takeoff"]["start_s"]) & (t <= ph["hover"]["start_s"] + ph["hover"]["duration_s"])
     assert z[hover].max() < 1.02
+    assert f.radio.lost > 0                                                         # the radio did lose commands

@@ -28,7 +28,6 @@ import dataclasses
 import json
 import math
 import platform
-import random
 import sys
 import time
 from dataclasses import dataclass
@@ -47,12 +46,13 @@ from quad_sosm_control.baselines import CascadedPid, LeeParams, LeeSe3, PaperSos
 from quad_sosm_control.control_api import AttitudeTarget, State, Target
 from quad_sosm_control.flatness import FlatPoint
 from quad_sosm_control.gains import SosmGains
-from quad_sosm_control.predictor import Compensated, Predictor, PredictorParams
+from quad_sosm_control.predictor import Compensated, Predictor
 from quad_sosm_control.references import PaperLoopParams, PaperLoopReference
 from quad_sosm_control.tracking import TrackingParams, TrackingSosm
 from quad_sosm_control.trajectories import Circle, FigureEight, Step
 
 from . import config
+from .radio import Link, Radio
 
 Vec3 = tuple[float, float, float]
 
@@ -93,52 +93,11 @@ class BenchParams(Validated):
             self._fail("link_jitter_s", f"must not exceed link_latency_s = {self.link_latency_s}")
 
 
-@dataclass(frozen=True)
-class Link:
-    """The radio between controller and vehicle: latency ± jitter (uniform), in order, loss."""
-
-    latency_s: float = 0.0
-    jitter_s: float = 0.0
-    loss: float = 0.0
-
-
 WORLDS = ("realistic", "ideal_10ms")
 
 
 def world_link(b: BenchParams, world: str) -> Link:
     return Link(b.link_latency_s, b.link_jitter_s, b.link_loss) if world == "realistic" else Link()
-
-
-class Radio:
-    """Commands in flight: each arrives latency ± jitter after it was sent, never before the one sent
-    before it (a serial link does not reorder), or is lost. Seeded."""
-
-    def __init__(self, link: Link, seed: int):
-        self.link = link
-        self._rng = random.Random(10007 * seed + 1)
-        self._queue: list[tuple[float, list[float]]] = []
-        self._last = -math.inf
-        self.sent = self.lost = 0
-
-    def send(self, t_s: float, motor_n: list[float]) -> None:
-        k = self.link
-        self.sent += 1
-        if k.loss and self._rng.random() < k.loss:
-            self.lost += 1
-            return
-        t = t_s + k.latency_s + (self._rng.uniform(-k.jitter_s, k.jitter_s) if k.jitter_s else 0.0)
-        self._last = max(t, self._last)
-        self._queue.append((self._last, motor_n))
-
-    @property
-    def next_arrival_s(self) -> float:
-        return self._queue[0][0] if self._queue else math.inf
-
-    def arrived(self, t_s: float) -> list[list[float]]:
-        out = []
-        while self._queue and self._queue[0][0] <= t_s + 1e-9:
-            out.append(self._queue.pop(0)[1])
-        return out
 
 
 @dataclass

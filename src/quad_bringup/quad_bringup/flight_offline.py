@@ -1,6 +1,6 @@
 """The ROS flight, without ROS: ``Simulator`` and ``FlightCore`` wired directly, with the same
 message-shaped inputs the nodes exchange (mocap samples in, body wrench out), the motion-capture
-latency and the watchdog timer. Deterministic; used by tests, margin checks and benchmarks, and as
+latency, the watchdog timer and, optionally, a radio between controller and vehicle (``radio.Link``). Deterministic; used by tests, margin checks and benchmarks, and as
 the reference the DDS flight is compared with."""
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from quad_sosm_control.mocap_input import PoseIn, TwistIn
 from quad_sosm_control.setpoints import Sampled
 
 from .mission import Mission, MissionParams
+from .radio import Link, Radio
 
 
 @dataclass
@@ -34,16 +35,28 @@ def pose_twist(sample, frame_id: str) -> tuple[PoseIn, TwistIn]:
 
 
 class OfflineFlight:
-    def __init__(self, sim_params: SimParams, ctrl_params: ControllerParams, frame_id: str = "world"):
+    def __init__(self, sim_params: SimParams, ctrl_params: ControllerParams, frame_id: str = "world",
+                 link: Link | None = None, seed: int = 1):
         self.sim = Simulator(sim_params)
         self.core = FlightCore(ctrl_params)
         self.frame_id = frame_id
         self.log = FlightLog()
         self._next_tick = 0.0
+        self.radio = Radio(link, seed) if link is not None else None
+
+    def _deliver(self) -> None:
+        """Commands whose arrival falls within the coming plant step act from its start."""
+        if self.radio is not None:
+            for thrust, torque in self.radio.arrived(self.sim.t_s + self.sim.params.plant_dt_s):
+                self.sim.set_wrench(thrust, torque)
 
     def _apply(self, cmd) -> None:
         if cmd is not None:
-            self.sim.set_wrench(cmd.thrust_n, cmd.torque_flu)
+            if self.radio is None:
+                self.sim.set_wrench(cmd.thrust_n, cmd.torque_flu)
+            else:
+                self.radio.send(self.sim.t_s, (cmd.thrust_n, cmd.torque_flu))
+                self._deliver()
             lg = self.log
             lg.t_s.append(self.sim.t_s)
             lg.pos_enu.append(self.sim.state.pos_w)
@@ -59,7 +72,8 @@ class OfflineFlight:
         each answered by the controller at once; the watchdog ticks at its period."""
         period = self.core.params.watchdog_period_s
         while self.sim.t_s < t_end_s - 1e-9:
-            limit = min(t_end_s, self._next_tick)
+            self._deliver()
+            limit = min(t_end_s, self._next_tick, self.radio.next_arrival_s if self.radio is not None else math.inf)
             for s in self.sim.advance_to_next_event(limit):
                 pose, twist = pose_twist(s, self.frame_id)
                 now = self.sim.t_s
