@@ -91,6 +91,9 @@ sosm_controller:
       helix_climb_mps: 0.05
       takeoff_landing_profile: ramp       # ramp: constant speed | smooth: acceleration continuous
       takeoff_landing_accel_mps2: 1.0
+      setpoint_profile: step            # step: command_pose jumps | smooth: flown to along a smooth ramp
+      setpoint_speed_mps: 1.0
+      setpoint_accel_mps2: 2.0
       paper_loop:
         rise_height_m: 10.0
         loop_start_s: 14.0

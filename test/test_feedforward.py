@@ -10,7 +10,7 @@ import pytest
 from quad_sosm_control import flatness
 from quad_sosm_control import quaternion as qt
 from quad_sosm_control.setpoints import Circle as NodeCircle
-from quad_sosm_control.setpoints import Ramp, Sampled, SmoothRamp
+from quad_sosm_control.setpoints import Hold, Ramp, Sampled, SmoothRamp, pose_setpoint
 from quad_sosm_control.trajectories import Circle, FigureEight, PhaseInOut
 
 G = 9.81
@@ -154,3 +154,19 @@ def test_sampled_trajectories_give_the_derivatives_of_their_interpolant():
         assert p.snap_enu == (0.0, 0.0, 0.0)
     with pytest.raises(ValueError):
         Sampled(times, [poly(t, 0) for t in times], None, [poly(t, 2) for t in times])
+
+
+def test_a_pose_setpoint_is_held_at_once_or_flown_to_smoothly():
+    import dataclasses
+    from quad_bringup import config
+    from helpers import CONFIG
+    tp = config.load_controller([CONFIG / "controller_tracking_75hz.yaml"]).trajectory
+    assert tp.setpoint_profile == "step" and isinstance(pose_setpoint(tp, (0.0, 0.0, 1.0), (1.0, 0.0, 1.0)), Hold)
+    smooth = dataclasses.replace(tp, setpoint_profile="smooth", setpoint_speed_mps=1.0, setpoint_accel_mps2=2.0)
+    src = pose_setpoint(smooth, (0.0, 0.0, 1.0), (1.0, 0.0, 1.0))
+    assert isinstance(src, SmoothRamp) and src.at(0.0).pos_enu == (0.0, 0.0, 1.0)
+    ts = np.linspace(0.0, src.duration_s, 2001)
+    assert max(abs(src.at(t).acc_enu[0]) for t in ts) == pytest.approx(2.0, abs=1e-4)
+    assert max(src.at(t).vel_enu[0] for t in ts) == pytest.approx(1.0, abs=1e-9)
+    assert src.at(src.duration_s).pos_enu == (1.0, 0.0, 1.0) and src.at(src.duration_s).done
+    assert isinstance(pose_setpoint(smooth, (1.0, 0.0, 1.0), (1.0, 0.0, 1.0)), Hold)   # already there

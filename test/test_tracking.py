@@ -275,7 +275,7 @@ def test_compensated_tracking_step_meets_overshoot_and_settling_in_the_realistic
 def test_flight_core_with_the_compensated_set_flies_the_standard_mission_behind_the_radio():
     """The node's core with the radio gain set, the commands through the realistic world's radio (25 ± 5 ms,
     1 % loss; quad_bringup.radio): the mission succeeds, the slow circle within 3 cm RMS (the issue's HIL
-    target; measured 0.6 cm) and the smooth take-off (acceleration continuous, at rest at 1 m) overshoots
+    target; measured 0.6 cm), the smooth take-off (acceleration continuous, at rest at 1 m) overshoots
     the hover height by < 2 cm (measured 0.2; the constant-speed ramp that stops dead at 0.5 m/s: 9.3 cm in
     tracking mode without the radio). The sim publishes the angular velocity in world frame, as
     vrpn_mocap does and as this file expects."""
@@ -291,3 +291,8 @@ def test_flight_core_with_the_compensated_set_flies_the_standard_mission_behind_
     hover = (t >= ph["takeoff"]["start_s"]) & (t <= ph["hover"]["start_s"] + ph["hover"]["duration_s"])
     assert z[hover].max() < 1.02
     assert f.radio.lost > 0                                                         # the radio did lose commands
+    # its waypoints are flown to along the smooth setpoint profile: at most 13° of tilt (measured; the stepped
+    # reference asks this stiff loop for 52°), each settled within 1 cm by the end of its hold
+    q = np.array(f.log.q_enu_flu)
+    assert np.degrees(np.arccos(np.clip(1 - 2 * (q[:, 1] ** 2 + q[:, 2] ** 2), -1, 1))).max() < 20.0
+    assert all(ph[f"waypoint_{i}"]["final_m"] < 0.01 for i in range(1, 5))

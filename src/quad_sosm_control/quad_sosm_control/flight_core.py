@@ -18,7 +18,7 @@ from . import frames
 from .gains import SosmGains
 from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, TwistIn
 from .quaternion import Vec3
-from .setpoints import Hold, Sampled, Setpoint, TrajectoryParams, make_builtin, takeoff_landing
+from .setpoints import Hold, Sampled, Setpoint, TrajectoryParams, make_builtin, pose_setpoint, takeoff_landing
 from .control_api import AttitudeTarget, State, Target
 from .flatness import FlatPoint
 from .predictor import Compensated, Predictor
@@ -163,7 +163,8 @@ class FlightCore:
         if not all(math.isfinite(v) for v in pos_enu):
             self.refused_setpoints += 1
             return False, "non-finite setpoint"
-        self._start(Hold(pos_enu), now_s)
+        here = self.last_setpoint.pos_enu if self.last_setpoint is not None else self.input.last.pos_enu
+        self._start(pose_setpoint(self.params.trajectory, here, tuple(pos_enu)), now_s)
         return True, "ok"
 
     def set_trajectory(self, traj: Sampled, start_s: float, now_s: float) -> tuple[bool, str]:

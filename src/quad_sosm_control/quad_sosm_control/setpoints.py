@@ -264,6 +264,11 @@ class TrajectoryParams(Validated):
                                          "limited to takeoff_landing_accel_mps2)", choices=("ramp", "smooth"))
     takeoff_landing_accel_mps2: float = param("largest acceleration of the smooth take-off and landing profiles",
                                               "m/s²", lo=0.1, hi=20.0)
+    setpoint_profile: str = param("how a command_pose setpoint is flown to: 'step' (the reference jumps to it) or "
+                                  "'smooth' (a smooth-ramp profile from the reference at setpoint_speed_mps, "
+                                  "setpoint_accel_mps2)", choices=("step", "smooth"))
+    setpoint_speed_mps: float = param("cruise speed toward a smooth setpoint", "m/s", lo=0.05, hi=10.0)
+    setpoint_accel_mps2: float = param("largest acceleration toward a smooth setpoint", "m/s²", lo=0.1, hi=20.0)
     paper_loop: PaperLoopParams
 
     def _validate(self) -> None:
@@ -276,6 +281,14 @@ def takeoff_landing(p: TrajectoryParams, a_enu: Vec3, b_enu: Vec3, speed_mps: fl
     if p.takeoff_landing_profile == "smooth":
         return SmoothRamp(a_enu, b_enu, speed_mps, p.takeoff_landing_accel_mps2)
     return Ramp(a_enu, b_enu, speed_mps)
+
+
+def pose_setpoint(p: TrajectoryParams, from_enu: Vec3, to_enu: Vec3):
+    """The source for a position setpoint: held at once ('step'), or reached along a smooth ramp from the
+    current reference ('smooth': a stepped reference asks a stiff loop for its whole authority)."""
+    if p.setpoint_profile == "smooth" and math.dist(from_enu, to_enu) > 0.0:
+        return SmoothRamp(from_enu, to_enu, p.setpoint_speed_mps, p.setpoint_accel_mps2)
+    return Hold(to_enu)
 
 
 def make_builtin(p: TrajectoryParams, start_enu: Vec3):
