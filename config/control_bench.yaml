@@ -25,6 +25,10 @@ quadfly_bench_control:
     robust_gust_duration_s: 1.0
     robust_dropout_s: 0.1             # one 100 ms outage at 2 periods, plus 2 % random dropouts
     robust_dropout_probability: 0.02
+    link_latency_s: 0.025             # the realistic world's radio (SiK/XBee at 57 600 baud): 25 ms one way,
+    link_jitter_s: 0.005              #   +- 5 ms (uniform), in order,
+    link_loss: 0.01                   #   1 % of the commands lost (the ideal_10ms world has no radio)
+    horizon_bounds_s: [0.0, 0.02, 0.03, 0.06]   # the compensated set's horizon cut to these (0.06: not cut)
     crash_error_m: 2.0                # a position error beyond this (or ground contact, or a non-finite
                                       # command) is a crash
 
@@ -40,6 +44,8 @@ lee_se3:
     kw_rad_s: [18.0, 18.0, 12.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: heading    # heading | tilt_yaw
+    angular_feedforward: false        # Ω̇_d = 0, as RotorPy
 
 cascaded_pid:
   ros__parameters:
@@ -58,3 +64,38 @@ cascaded_pid:
     rate_max_rps: [35.0, 35.0, 10.0]
     tilt_max_rad: 1.2
     thrust_max_n: 12.42
+    attitude_construction: heading
+
+lee_se3_pred:
+  ros__parameters:
+    mass_kg: 0.422                    # the true vehicle (robustness cases change the vehicle, not these)
+    gravity_mps2: 9.81
+    inertia_flu_kgm2: [2.098e-3, -6.3577538e-5, 2.002648e-6, -6.3577538e-5, 2.102e-3, 2.86186e-7,
+                       2.002648e-6, 2.86186e-7, 4.068e-3]
+    kx: [16.0, 16.0, 20.8]            # the compensated SOSM set's position gains; with the predictor taking the delay
+    kv: [7.0, 7.0, 8.75]              #   out; k_R, k_W = 300, 25 fly the 1 Hz circle in 1.7 cm but crash with 30 ms more
+    kr_rad_s2: [150.0, 150.0, 60.0]
+    kw_rad_s: [18.0, 18.0, 12.0]
+    tilt_max_rad: 1.2
+    thrust_max_n: 12.42
+    attitude_construction: tilt_yaw   # as the compensated tracking set
+    angular_feedforward: true
+
+cascaded_pid_pred:
+  ros__parameters:
+    mass_kg: 0.422
+    gravity_mps2: 9.81
+    pos_p: [1.8, 1.8, 2.0]            # tuned on this world by a small grid (pos_p, vel_p, vel_i, att_p):
+    vel_p: [6.0, 6.0, 5.0]            #   step 0.5 % / 1.6 s, 0.3 Hz circle 2.4 cm
+    vel_i: [0.5, 0.5, 2.0]
+    vel_d: [0.0, 0.0, 0.0]
+    vel_i_max_mps2: 3.0
+    att_p: [10.0, 10.0, 3.0]
+    rate_p: [0.035, 0.035, 0.04]
+    rate_i: [0.05, 0.05, 0.05]
+    rate_d: [0.0, 0.0, 0.0]
+    rate_i_max_nm: 0.1
+    rate_max_rps: [35.0, 35.0, 10.0]
+    tilt_max_rad: 1.2
+    thrust_max_n: 12.42
+    attitude_construction: tilt_yaw
