@@ -125,7 +125,7 @@ def test_our_frames_are_byte_for_byte_pymavlinks_and_each_parses_the_others(sign
 
 
 def test_a_forged_future_timestamp_locks_out_pymavlink_but_neither_the_stage_nor_the_bridge():
-    """pymavlink advances a stream's timestamp before it checks the signature (DESIGN §5): one forged
+    """pymavlink advances a stream's timestamp before it checks the signature (docs/design.md, "The real components"): one forged
     frame from the far future makes it refuse the genuine stream. The stage and the bridge's receive
     side (quad_bridge.mavlink_link.SignatureVerifier) verify first."""
     from quad_bridge.mavlink_link import SignatureVerifier, mavlink_time_10us

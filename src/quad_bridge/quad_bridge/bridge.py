@@ -1,7 +1,7 @@
 """The bridge core: the controller's body wrench and flight state in, MAVLink frames toward the
 onboard PWM stage out. No ROS imports; the node calls ``on_command``, ``on_flight_state``, ``tick``.
 
-Rules (DESIGN §5):
+Rules (docs/design.md, "Bridge and link"):
 * one frame per command, the newest only, sent at once; never a queue, never a resend;
 * a command older than ``command_timeout_s`` is never sent (nor extrapolated): the stage's own
   link-loss failsafe takes over. Its stamp is the pose's, so maybe the mocap PC's clock: judged as the
