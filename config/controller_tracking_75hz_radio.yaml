@@ -61,6 +61,7 @@ sosm_controller:
         enabled: true
         mocap_latency_s: 0.010          # capture -> controller
         link_latency_s: 0.025           # controller -> vehicle (radio), one way
+        use_measured_link_latency: true  # the bridge's TIMESYNC measurement replaces it when it reports one
         act_time_s: 0.0
         horizon_max_s: 0.06
         step_s: 0.0025

@@ -139,5 +139,9 @@ def test_link_probe_over_the_shaped_pty_at_57600_baud(tmp_path):
     assert res["rtt_min_s"] >= floor - 0.001
     assert res["rtt_median_s"] == pytest.approx(statistics.median(rtts))
     assert res["rtt_median_s"] < floor + 0.15
-    line = link_probe.gains_check_line(res, p, "config/controller_tracking_75hz.yaml")
-    assert f"--latency {p.mocap_latency_s + res['one_way_s']:.4f}" in line and "--rate 75" in line
+    line = link_probe.gains_check_line(res, p, "config/controller_tracking_75hz_radio.yaml")
+    assert f"--latency {p.mocap_latency_s:g} --link-latency {res['one_way_s']:.4f}" in line and "--rate 75" in line
+    args = line.split()[1:]                      # the line is a command gains check takes as it is
+    from quad_bringup.cli import build_parser
+    ns = build_parser().parse_args(args)
+    assert ns.link_latency == pytest.approx(res["one_way_s"], abs=1e-4) and ns.latency == p.mocap_latency_s

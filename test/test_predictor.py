@@ -28,7 +28,7 @@ RADIO = config.load_controller([CONFIG / "controller_tracking_75hz_radio.yaml"])
 
 
 def params(**kw) -> PredictorParams:
-    base = dict(enabled=True, mocap_latency_s=MOCAP, link_latency_s=LINK, act_time_s=0.0, horizon_max_s=0.1,
+    base = dict(enabled=True, mocap_latency_s=MOCAP, link_latency_s=LINK, use_measured_link_latency=True, act_time_s=0.0, horizon_max_s=0.1,
                 step_s=DT, model_inertia_flu_kgm2=VEH.inertia_flu_kgm2, motor_time_constant_s=MOT.time_constant_s,
                 motor_lead_gain_max=1.0, disturbance_observer=False, disturbance_tau_s=0.1,
                 disturbance_max_mps2=5.0, thrust_efficiency_tau_s=0.5, thrust_efficiency_bound=1.5)
@@ -286,3 +286,29 @@ def test_flight_core_takes_a_measured_link_latency_in_tracking_mode_only():
     assert core.set_link_latency(None) and core.compensated.lookahead_s(dt) == pytest.approx(MOCAP + LINK + dt / 2)
     paper = FlightCore(config.load_controller([CONFIG / "controller_flight_75hz.yaml"]))
     assert paper.compensated is None and not paper.set_link_latency(0.04)      # paper mode stays the paper
+
+
+def test_the_bridges_measured_link_latency_reaches_the_predictor_through_vehicle_state():
+    """vehicle_state.link_latency_s (the bridge's TIMESYNC RTT / 2) replaces the configured latency while
+    `use_measured_link_latency`; an impossible value falls back to the configured one and is counted;
+    with the switch off the configured value stays."""
+    import dataclasses as dc
+    from quad_sosm_control.flight_core import FlightCore
+    from quad_sosm_control.safety import VehicleState
+
+    def vs(latency):
+        return VehicleState(stamp_s=1.0, heartbeat_age_s=0.2, stage_armed=False, stage_state="STANDBY",
+                            arm_ack_pending=False, battery_v=12.4, link_latency_s=latency, killed=False)
+    core = FlightCore(RADIO)
+    pr = core.compensated.predictor
+    core.on_vehicle_state(vs(None), 1.0)
+    assert pr.link_latency_s == LINK                            # nothing measured yet: the file's value
+    core.on_vehicle_state(vs(0.0371), 1.1)
+    assert pr.link_latency_s == 0.0371
+    core.on_vehicle_state(vs(5.0), 1.2)                          # beyond the predictor's 0.3 s
+    assert pr.link_latency_s == LINK and core.refused_link_latencies == 1
+    off = RADIO.tracking.predictor
+    core = FlightCore(dc.replace(RADIO, tracking=dc.replace(RADIO.tracking, predictor=dc.replace(
+        off, use_measured_link_latency=False))))
+    core.on_vehicle_state(vs(0.0371), 1.0)
+    assert core.compensated.predictor.link_latency_s == LINK

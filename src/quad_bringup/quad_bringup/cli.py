@@ -53,8 +53,11 @@ def _fly(args) -> int:
     d = config.config_dir()
     sim_files = args.sim or [d / "paper_vehicle.yaml", d / "sim_flight.yaml"]
     # Tracking mode, what a real flight uses: it holds position under calibration error (paper mode, for
-    # reproducing the paper, has no integral: 11 cm off in HIL from a 1 % thrust-map error).
-    ctrl_files = args.controller or [d / "controller_tracking_75hz.yaml"]
+    # reproducing the paper, has no integral: 11 cm off in HIL from a 1 % thrust-map error). Through the
+    # bridge and a radio (HIL), its delay-compensated set: the 10 ms set keeps a damping ratio of 0.02
+    # behind 25 ms more, and the compensated one takes the bridge's measured latency.
+    ctrl_files = args.controller or [d / ("controller_tracking_75hz_radio.yaml" if args.hil
+                                          else "controller_tracking_75hz.yaml")]
     hil = None
     if args.hil:
         radio = {k: v for k, v in (("loss", args.loss), ("latency_s", args.latency), ("jitter_s", args.jitter))
@@ -166,7 +169,7 @@ def _link_probe(args) -> int:
     finally:
         ep.transport.close()
     ctrl = args.controller or str(config.config_dir().relative_to(config.config_dir().parent) /
-                                  "controller_tracking_75hz.yaml")
+                                  "controller_tracking_75hz_radio.yaml")
     print(link_probe.report(res, p, ctrl))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
@@ -181,7 +184,7 @@ def _flight(args) -> int:
     fp = _tools_params(real_flight.FlightParams, "quadfly_flight", args.settings or d / "real_flight.yaml")
     tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", None)
     return real_flight.flight(Path(args.out), args.rigid_body, args.serial_port, Path(args.key),
-                              args.controller or [d / "controller_tracking_75hz.yaml"], _bridge_files(args),
+                              args.controller or [d / "controller_tracking_75hz_radio.yaml"], _bridge_files(args),
                               args.recorder or [d / "recorder.yaml"], fp, tp, args.domain_id,
                               console=not args.no_console)
 
@@ -310,7 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--sim", action="append", help="params file(s) of quad_sim (default: "
                     "config/paper_vehicle.yaml + config/sim_flight.yaml); repeat for several")
     pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default: "
-                    "config/controller_tracking_75hz.yaml, tracking mode as on a real vehicle; the paper's law: "
+                    "config/controller_tracking_75hz.yaml, tracking mode as on a real vehicle; with --hil its delay-compensated "
+                    "set config/controller_tracking_75hz_radio.yaml; the paper's law: "
                     "config/controller_flight_75hz.yaml); repeat for several")
     pf.add_argument("--mission", help="params file with the quadfly_mission section (default config/mission.yaml)")
     pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: a free one "
@@ -383,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--key", required=True, help="the signing key file paired with the vehicle (mode 600)")
     pr.add_argument("--out", required=True, help="flight folder: preflight report, bag, logs")
     pr.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default "
-                    "config/controller_tracking_75hz.yaml)")
+                    "config/controller_tracking_75hz_radio.yaml: tracking mode compensating the radio's measured latency)")
     pr.add_argument("--bridge", action="append", help="params file(s) of quad_bridge (default config/bridge.yaml)")
     pr.add_argument("--recorder", action="append", help="params file(s) of quad_recorder (default config/recorder.yaml)")
     pr.add_argument("--domain-id", type=int, help="the real-flight domain (default $ROS_DOMAIN_ID, else 0)")
@@ -407,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--key-file", help="signing key (default: the bridge file's link.key_file)")
     s.add_argument("--count", type=int, help="exchanges (default: quadfly_link_probe.count)")
     s.add_argument("--controller", help="the controller file for the gains check line "
-                                        "(default config/controller_tracking_75hz.yaml)")
+                                        "(default config/controller_tracking_75hz_radio.yaml)")
     s.add_argument("--settings", help="params file with quadfly_link_probe (default config/vehicle_tools.yaml)")
     s.add_argument("--json", help="also write the result (every RTT) to this file")
     s.set_defaults(func=_link_probe)

@@ -78,9 +78,10 @@ def gains_check_line(res: dict, p: LinkProbeParams, controller_file: str) -> str
     if res["one_way_s"] is None:
         raise ConfigError("no TIMESYNC was answered: no latency to check the gains at (is the stage on, and are "
                           "the device, baud, key and ids those of the bridge file?)")
-    total = p.mocap_latency_s + res["one_way_s"]
-    return (f"./quadfly gains check --controller {controller_file} --rate {p.rate_hz:g} --latency {total:.4f} "
-            f"--motor-lag {p.motor_lag_s:g}")
+    # The radio's latency as --link-latency: the loop's delay is the sum either way, and a compensated file's
+    # check then sees its predictor told its configured link latency while the true one is the measured.
+    return (f"./quadfly gains check --controller {controller_file} --rate {p.rate_hz:g} --latency "
+            f"{p.mocap_latency_s:g} --link-latency {res['one_way_s']:.4f} --motor-lag {p.motor_lag_s:g}")
 
 
 def report(res: dict, p: LinkProbeParams, controller_file: str) -> str:

@@ -340,6 +340,11 @@ class ControllerNode(Node):
               "commands": str(c.commands), "saturated": str(c.saturated),
               "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs),
               "rejected_vehicle_state": str(self._rejected_vehicle_states)}
+        if c.compensated is not None:
+            pr = c.compensated.predictor
+            kv.update(predictor_link_latency_s=f"{pr.link_latency_s:.4f}",
+                      predictor_link_latency_source="configured" if pr.measured_link_latency_s is None else "measured",
+                      refused_link_latencies=str(c.refused_link_latencies))
         v = c.vehicle
         if v is not None:
             kv.update(vehicle_state_age_s=f"{self._now() - v.stamp_s:.3f}", stage_armed=str(v.stage_armed),

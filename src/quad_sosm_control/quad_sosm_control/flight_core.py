@@ -157,6 +157,7 @@ class FlightCore:
         self.saturated = 0
         self.non_finite_outputs = 0
         self.refused_setpoints = 0
+        self.refused_link_latencies = 0      # vehicle_state link latencies outside the predictor's range
         # safety layer (safety.py)
         self.fence = Fence(params.safety)
         self.crash = CrashDetector(params.safety, params.supervisor.landed_speed_mps)
@@ -378,6 +379,10 @@ class FlightCore:
         """The bridge's view of the vehicle: kept for the interlocks; a new kill, or a stage that
         reports disarmed while airborne, makes the controller agree (EMERGENCY, motors off)."""
         self.vehicle = vs
+        if self.compensated is not None and self.params.tracking.predictor.use_measured_link_latency:
+            if not self.set_link_latency(vs.link_latency_s):     # out of range: the configured value, counted
+                self.refused_link_latencies += 1
+                self.set_link_latency(None)
         new_kill, self._vehicle_killed = vs.killed and not self._vehicle_killed, vs.killed
         sup = self.supervisor
         if sup.state in (FlightState.DISARMED, FlightState.EMERGENCY):

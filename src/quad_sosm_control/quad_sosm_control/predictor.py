@@ -55,6 +55,9 @@ class PredictorParams(Validated):
     mocap_latency_s: float = param("motion capture: capture to controller", "s", lo=0.0, hi=0.2)
     link_latency_s: float = param("radio: controller to vehicle, one way (a measured value replaces it)", "s",
                                   lo=0.0, hi=0.3)
+    use_measured_link_latency: bool = param("take the bridge's measured one-way latency (vehicle_state."
+                                            "link_latency_s, TIMESYNC RTT / 2) in place of link_latency_s once it "
+                                            "reports one")
     act_time_s: float = param("from the command's arrival to its effect, besides the motor lag (ESC update)", "s",
                               lo=0.0, hi=0.05)
     horizon_max_s: float = param("the prediction horizon is cut to this (a model error grows with its square)",
