@@ -13,6 +13,7 @@ from quad_bridge.mixer import Mixer
 from quad_sim_node.rigid_body import PlantState
 from quad_sim_node.simulator import Simulator
 from quad_sosm_control import frames
+from quad_sosm_control import quaternion as qt
 from quad_sosm_control.control_api import AttitudeTarget, State, Target
 from quad_sosm_control.flatness import FlatPoint
 from quad_sosm_control.references import PaperLoopReference
@@ -59,6 +60,7 @@ def fly_scalar(spec: FlightSpec) -> tuple[dict, np.ndarray]:
     last_stamp = None
     rows, errs = [], []
     crashed, why, crash_t = False, "", None
+    world_omega = w.mocap.twist_angular_frame == "world"
     while sim.t_s < t_end and not crashed:
         samples = sim.advance_to_next_event(t_end)
         if not samples:
@@ -68,7 +70,8 @@ def fly_scalar(spec: FlightSpec) -> tuple[dict, np.ndarray]:
             tgt = target(t) if t >= 0 else (target(0.0) if is_loop else Target(FlatPoint(tuple(start))))
             dt = 0.0 if last_stamp is None else smp.stamp_s - last_stamp
             last_stamp = smp.stamp_s
-            cmd = ctrl.step(State(smp.pos_w, smp.vel_w, smp.q_wb, smp.omega), tgt, dt)
+            omega = qt.rotate(qt.conj(smp.q_wb), smp.omega) if world_omega else smp.omega    # control_bench.run
+            cmd = ctrl.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega), tgt, dt)
             if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
                 crashed, why, crash_t = True, "non-finite command", sim.t_s - t0
                 break

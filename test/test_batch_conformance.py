@@ -37,8 +37,11 @@ from quad_sosm_control.trajectories import Circle, FigureEight, Step
 TOL = 1e-9
 BENCH, WORLD = cb.load(CONFIG / "control_bench.yaml", CONFIG)
 WORLD = dataclasses.replace(WORLD, command_timeout_s=BENCH.hold_command_timeout_s)
-CONTROLLERS = cb.controllers(CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml",
-                             CONFIG / "controller_flight_75hz.yaml")
+# the ideal_10ms world's controllers (no radio); the compensated ones (*_pred) have no kernel
+CONTROLLERS = {n: c for n, c in cb.controllers(
+    CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml", CONFIG / "controller_flight_75hz.yaml",
+    CONFIG / "controller_tracking_75hz_radio.yaml", cb.world_link(BENCH, "ideal_10ms").latency_s).items()
+    if not n.endswith("_pred")}
 S0 = tuple(BENCH.start_enu_m)
 R = BENCH.circle_radius_m
 CENTER = (S0[0] - R, S0[1], S0[2])

@@ -6,13 +6,15 @@ to the last bit where the arithmetic allows (test_batch_conformance pins them to
 
   plant      quad_sim_node.rigid_body.RigidBodyPlant (eqs. 1-3, 6 in ENU/FLU, RK4, ground contact)
   motors     quad_sim_node.motors.MotorSet (per-motor lag and limits, allocation)
-  mocap      quad_sim_node.mocap.MocapSensor (rate, latency, jitter, noise, dropouts, outage), with
+  mocap      quad_sim_node.mocap.MocapSensor (rate, latency, jitter, the driver's poll instants,
+             angular velocity in the world or body frame, noise, dropouts, outage), with
              CPython's random.Random (MT19937 + gauss) reproduced draw for draw, so a flight's seed
              is the simulator's ``mocap.seed``
   mixer      quad_bridge.mixer.Mixer (priority: yaw, then roll/pitch, then collective)
   control    quad_sosm_control: sosm.SosmController (eqs. 7-20, 38, 44), baselines.PaperSosm,
              tracking.TrackingSosm with flatness, baselines.LeeSe3, baselines.CascadedPid
-  harness    quad_bringup.control_bench.run: controller once per released sample, command held
+  harness    quad_bringup.control_bench.run: controller once per released sample (a world-frame ω
+             turned to body FLU with the sample's attitude), command held
 
 Frames are the scalar cores' own: the plant and the controllers' interface in ENU/FLU, the SOSM in
 the paper's I/A (``frames``: 180° about x). Everything compiled lives in this one file because numba's
@@ -50,11 +52,11 @@ def _offsets(*sizes: int) -> list[int]:
 (W_MASS, W_G, W_J, W_JINV, W_DT, W_ALLOC, W_MOTOR_MAX, W_MOTOR_K, W_MOTOR_INSTANT, W_THRUST_GAIN,
  W_MIX_COLS, W_MIX_LO, W_MIX_HI, W_MOCAP_PERIOD, W_LATENCY, W_JITTER, W_NOISE, W_DROPOUT,
  W_OUTAGE_START, W_OUTAGE_LEN, W_TWIST_WORLD, W_FORCE, W_TORQUE, W_GUST, W_GUST_START, W_GUST_LEN,
- W_CMD_TIMEOUT, W_T_END, W_T0, W_HOVER, W_QUEUE, W_SIZE) = _offsets(
+ W_CMD_TIMEOUT, W_T_END, W_T0, W_HOVER, W_QUEUE, W_POLL_HZ, W_SIZE) = _offsets(
     1, 1, 9, 9, 1, 16, 1, 1, 1, 4,
     16, 1, 1, 1, 1, 1, 4, 1,
     1, 1, 1, 3, 3, 3, 1, 1,
-    1, 1, 1, 1, 1)
+    1, 1, 1, 1, 1, 1)
 
 # --- controller row C: one layout per law --------------------------------------------------------
 LAW_PAPER, LAW_TRACKING, LAW_LEE, LAW_PID = 0, 1, 2, 3
@@ -814,6 +816,9 @@ def _capture(W, t, x, queue, qn, qhead, mt, gnext, state):
     extra = pmin(abs(mt_gauss(mt, gnext, 0.0, j)), 3 * j) if j != 0.0 else 0.0
     release = pmax(t + W[W_LATENCY] + extra, state[1])
     state[1] = release
+    hz = W[W_POLL_HZ]
+    if hz > 0.0:                            # published at the driver's next poll instant
+        release = math.ceil(release * hz - 1e-9) / hz
     e[Q_RELEASE] = release
     state[2] += 1.0
     return qn + 1
@@ -936,6 +941,8 @@ def fly_one(law, W, C, R, mt, x, trace, metrics):
                 s[10 + i] = e[Q_OMEGA + i]
             for i in range(4):
                 s[6 + i] = e[Q_QUAT + i]
+            if W[W_TWIST_WORLD] != 0.0:     # the harness: ω FLU = R(q_wb)ᵀ ω ENU, with the sample's q
+                s[10], s[11], s[12] = qrotate(s[6], -s[7], -s[8], -s[9], s[10], s[11], s[12])
             thrust, t0_, t1_, t2_ = controller_step(law, C, ks, s, tg, dtc)
             if not (math.isfinite(thrust) and math.isfinite(t0_) and math.isfinite(t1_) and math.isfinite(t2_)):
                 crashed, reason, crash_t = True, CRASH_NON_FINITE, t - t0

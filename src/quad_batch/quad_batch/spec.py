@@ -28,6 +28,7 @@ from quad_sim_node.rigid_body import PlantState
 from quad_sim_node.simulator import SimParams
 from quad_sosm_control import frames
 from quad_sosm_control.baselines import CascadedPid, LeeSe3, PaperSosm
+from quad_sosm_control.predictor import Compensated
 from quad_sosm_control.references import PaperLoopParams
 from quad_sosm_control.tracking import TrackingSosm
 from quad_sosm_control.trajectories import Circle, FigureEight, Step
@@ -66,6 +67,7 @@ class FlightSpec:
     scenario: ScenarioSpec
     mixer: MixerParams                    # what the vehicle's mixer believes
     thrust_gain: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    link: object = None                   # the radio (quad_bringup.radio.Link); the kernel has none: None or ideal
 
 
 def nominal_mixer(world: SimParams) -> MixerParams:
@@ -85,13 +87,27 @@ _PID_FIELDS = ("mass_kg", "gravity_mps2", "pos_p", "vel_p", "vel_i", "vel_d", "v
                "rate_i", "rate_d", "rate_i_max_nm", "rate_max_rps", "tilt_max_rad", "thrust_max_n")
 
 
+# Fields the kernel implements at one value only (the scalar core's other branches are not ported):
+# packing refuses any other value with the field's name and value.
+_FIXED = {"attitude_construction": "heading", "angular_feedforward": False, "predictor.enabled": False}
+
+
 def _values(obj, names: tuple[str, ...]) -> list[float]:
+    cls = type(obj).__name__
     have = tuple(f.name for f in dataclasses.fields(obj))
-    new = [n for n in have if n not in names]
+    fixed = {k: v for k, v in _FIXED.items() if k.split(".")[0] in have}
+    new = [n for n in have if n not in names and n not in {k.split(".")[0] for k in fixed}]
     if new:
-        raise ConfigError(f"the batched engine does not implement {type(obj).__name__}."
+        raise ConfigError(f"the batched engine does not implement {cls}."
                           f"{', '.join(new)} (added after quad_batch/kernel.py was ported): port it there and "
                           "add its case to test/test_batch_conformance.py")
+    for path, required in fixed.items():
+        v = obj
+        for part in path.split("."):
+            v = getattr(v, part)
+        if v != required:
+            raise ConfigError(f"the batched engine implements {cls}.{path} = {required!r} only, is {v!r}: port "
+                              "the other case to quad_batch/kernel.py with its case in test/test_batch_conformance.py")
     out: list[float] = []
     for n in names:
         v = getattr(obj, n)
@@ -118,6 +134,10 @@ def pack_controller(ctrl) -> tuple[int, np.ndarray]:
     elif isinstance(ctrl, CascadedPid):
         v = _values(ctrl.p, _PID_FIELDS)
         law = K.LAW_PID
+    elif isinstance(ctrl, Compensated):
+        raise ConfigError(f"the batched engine has no kernel for the delay compensation (predictor.Compensated, "
+                          f"controller {ctrl.name!r}, predictor.enabled = {ctrl.predictor.params.enabled!r}): "
+                          "fly the law without it")
     else:
         raise ConfigError(f"the batched engine has no kernel for {type(ctrl).__name__}")
     row[:len(v)] = v
@@ -125,9 +145,11 @@ def pack_controller(ctrl) -> tuple[int, np.ndarray]:
 
 
 # ---- the world ------------------------------------------------------------------------------
-def queue_capacity(latency_s: float, jitter_s: float, rate_hz: float) -> int:
-    """Samples in flight at most: the latency plus the largest jitter (3σ) over a period, and spare."""
-    return int(math.ceil((latency_s + 3.0 * jitter_s) * rate_hz)) + 3
+def queue_capacity(latency_s: float, jitter_s: float, rate_hz: float, poll_hz: float) -> int:
+    """Samples in flight at most: the latency plus the largest jitter (3σ) plus the wait for the
+    driver's next poll (one poll period) over a sample period, and spare."""
+    wait_s = 1.0 / poll_hz if poll_hz > 0.0 else 0.0
+    return int(math.ceil((latency_s + 3.0 * jitter_s + wait_s) * rate_hz)) + 3
 
 
 def pack_world(spec: FlightSpec) -> np.ndarray:
@@ -135,10 +157,13 @@ def pack_world(spec: FlightSpec) -> np.ndarray:
     if w.motors.model != "motors":
         raise ConfigError("the batched engine drives per-motor commands (as quadfly bench control): "
                           f"motors.model must be 'motors', is {w.motors.model!r}")
-    if w.mocap.twist_angular_frame != "body":
-        raise ConfigError("the batched engine hands the controller the sample's angular velocity as body FLU "
-                          f"(as quadfly bench control): mocap.twist_angular_frame must be 'body', is "
-                          f"{w.mocap.twist_angular_frame!r}")
+    if not w.mocap.stream_velocity:
+        raise ConfigError("the batched engine hands the controller the sample's velocity and angular velocity (as "
+                          "quadfly bench control): mocap.stream_velocity false (no twist) is not modelled, is False")
+    k = spec.link
+    if k is not None and (k.latency_s, k.jitter_s, k.loss) != (0.0, 0.0, 0.0):
+        raise ConfigError("the batched engine has no radio between the controller and the vehicle (quadfly bench "
+                          f"control's ideal_10ms world): link must be None or an ideal Link(), is {k!r}")
     v, m, mc, d = w.vehicle, w.motors, w.mocap, w.disturbances
     row = np.zeros(K.W_SIZE)
     j = v.inertia
@@ -161,7 +186,8 @@ def pack_world(spec: FlightSpec) -> np.ndarray:
                                     mc.angular_velocity_noise_rps)
     row[K.W_DROPOUT] = mc.dropout_probability
     row[K.W_OUTAGE_START], row[K.W_OUTAGE_LEN] = mc.outage_start_s, mc.outage_duration_s
-    row[K.W_TWIST_WORLD] = 0.0
+    row[K.W_TWIST_WORLD] = 1.0 if mc.twist_angular_frame == "world" else 0.0
+    row[K.W_POLL_HZ] = mc.driver_poll_hz
     row[K.W_FORCE:K.W_FORCE + 3] = d.force_w_n
     row[K.W_TORQUE:K.W_TORQUE + 3] = d.torque_b_nm
     row[K.W_GUST:K.W_GUST + 3] = d.gust_force_w_n
@@ -170,7 +196,7 @@ def pack_world(spec: FlightSpec) -> np.ndarray:
     row[K.W_T0] = sc.settle_s
     row[K.W_T_END] = sc.settle_s + sc.duration_s
     row[K.W_HOVER] = v.mass_kg * v.gravity_mps2
-    row[K.W_QUEUE] = queue_capacity(mc.latency_s, mc.jitter_s, mc.rate_hz)
+    row[K.W_QUEUE] = queue_capacity(mc.latency_s, mc.jitter_s, mc.rate_hz, mc.driver_poll_hz)
     return row
 
 
