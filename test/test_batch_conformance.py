@@ -100,6 +100,13 @@ CASES = {    # id: (controller, scenario, world, thrust gain)
         "angular_velocity_noise_rps": 0.0, "jitter_s": 0.0}), None),
     "paper-ground-crash": ("sosm_paper", "step", world(11), None),   # scenario below: a step into the ground
     "tracking-error-crash": ("sosm_tracking", "circle_1hz", world(12, mocap={"latency_s": 0.09}), None),
+    # the motion-capture driver: body-frame ω released at once (the model before vrpn_mocap's), a
+    # server faster than the driver's poll (bursts of two), server stamps (the harness uses the capture time)
+    "tracking-body-omega-no-poll": ("sosm_tracking", "figure_eight", world(14, mocap={
+        "twist_angular_frame": "body", "driver_poll_hz": 0.0}), None),
+    "lee-bursts": ("lee_se3", "circle_1hz", world(15, mocap={"rate_hz": 240.0, "driver_poll_hz": 100.0}), None),
+    "pid-slow-poll-server-stamps": ("cascaded_pid", "step", world(16, mocap={
+        "driver_poll_hz": 30.0, "stamps": "server", "server_clock_offset_s": 12.5}), None),
 }
 
 
@@ -208,6 +215,38 @@ def test_a_parameter_the_kernel_does_not_know_stops_the_engine():
     p = WithPredictor(**{f.name: getattr(tr.params, f.name) for f in dataclasses.fields(TrackingParams)})
     with pytest.raises(ConfigError, match="predictor_delay_s"):
         pack_controller(TrackingSosm(tr.gains, p))
+
+
+@pytest.mark.parametrize("ctrl,field,value", [
+    (c, "attitude_construction", "tilt_yaw") for c in ("sosm_tracking", "lee_se3", "cascaded_pid")] + [
+    (c, "angular_feedforward", True) for c in ("sosm_tracking", "lee_se3")])
+def test_a_branch_the_kernel_does_not_implement_stops_the_engine_with_its_field_and_value(ctrl, field, value):
+    c = CONTROLLERS[ctrl]
+    params = c.params if ctrl == "sosm_tracking" else c.p
+    p = dataclasses.replace(params, **{field: value})
+    c2 = TrackingSosm(c.gains, p) if ctrl == "sosm_tracking" else type(c)(p)
+    with pytest.raises(ConfigError, match=f"{field} = 'heading' only, is 'tilt_yaw'" if value == "tilt_yaw"
+                       else f"{field} = False only, is True"):
+        pack_controller(c2)
+
+
+def test_the_delay_compensation_and_a_radio_stop_the_engine():
+    comp = cb.controllers(CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml",
+                          CONFIG / "controller_flight_75hz.yaml", CONFIG / "controller_tracking_75hz_radio.yaml",
+                          cb.world_link(BENCH, "realistic").latency_s)
+    with pytest.raises(ConfigError, match="predictor.Compensated.*sosm_tracking_pred"):
+        pack_controller(comp["sosm_tracking_pred"])
+    tr = CONTROLLERS["sosm_tracking"]
+    on = dataclasses.replace(tr.params, predictor=dataclasses.replace(tr.params.predictor, enabled=True))
+    with pytest.raises(ConfigError, match="predictor.enabled = False only, is True"):
+        pack_controller(TrackingSosm(tr.gains, on))
+    link = cb.world_link(BENCH, "realistic")
+    with pytest.raises(ConfigError, match="no radio.*link"):
+        engine.pack([dataclasses.replace(spec_of("sosm_tracking-step"), link=link)])
+    engine.pack([dataclasses.replace(spec_of("sosm_tracking-step"), link=cb.world_link(BENCH, "ideal_10ms"))])
+    no_twist = dataclasses.replace(spec_of("sosm_tracking-step"), world=world(mocap={"stream_velocity": False}))
+    with pytest.raises(ConfigError, match="stream_velocity"):
+        engine.pack([no_twist])
 
 
 def test_the_numpy_alternative_is_the_scalar_plant():
