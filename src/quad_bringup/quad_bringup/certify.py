@@ -261,7 +261,7 @@ def flight_batch(setup: "Setup", seeds: list[int]) -> tuple[Batch, list[dict]]:
         W[K.W_NOISE:K.W_NOISE + 4] = (mc.position_noise_m * nf, mc.attitude_noise_rad * nf,
                                       mc.velocity_noise_mps * nf, mc.angular_velocity_noise_rps * nf)
         W[K.W_DROPOUT] = inp["dropout_probability"]
-        W[K.W_QUEUE] = queue_capacity(inp["latency_s"], inp["jitter_s"], inp["rate_hz"])
+        W[K.W_QUEUE] = queue_capacity(inp["latency_s"], inp["jitter_s"], inp["rate_hz"], mc.driver_poll_hz)
         rows.append((b, W, seed))
         inputs.append(inp)
     batch = Batch(np.array([b.law[0] for b, _, _ in rows], dtype=np.int64).reshape(-1),
