@@ -42,6 +42,17 @@ CONTROLLERS = {n: c for n, c in cb.controllers(
     CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml", CONFIG / "controller_flight_75hz.yaml",
     CONFIG / "controller_tracking_75hz_radio.yaml", cb.world_link(BENCH, "ideal_10ms").latency_s).items()
     if not n.endswith("_pred")}
+
+
+def with_params(ctrl, **fields):
+    """The controller with some fields of its parameter set changed (a fresh instance)."""
+    if isinstance(ctrl, TrackingSosm):
+        return TrackingSosm(ctrl.gains, dataclasses.replace(ctrl.params, **fields))
+    return type(ctrl)(dataclasses.replace(ctrl.p, **fields))
+
+
+CONTROLLERS.update({f"{n}:tilt_yaw": with_params(CONTROLLERS[n], attitude_construction="tilt_yaw")
+                    for n in ("sosm_tracking", "lee_se3", "cascaded_pid")})
 S0 = tuple(BENCH.start_enu_m)
 R = BENCH.circle_radius_m
 CENTER = (S0[0] - R, S0[1], S0[2])
@@ -82,7 +93,13 @@ def com_shifted(w, dx, dy):
 
 J = WORLD.vehicle.inertia_flu_kgm2
 CASES = {    # id: (controller, scenario, world, thrust gain)
-    **{f"{c}-{s}": (c, s, world(), None) for c in CONTROLLERS for s in ("step", "circle_1hz", "paper_loop")},
+    **{f"{c}-{s}": (c, s, world(), None) for c in CONTROLLERS if ":" not in c
+       for s in ("step", "circle_1hz", "paper_loop")},
+    # attitude_construction tilt_yaw (flatness.attitude_tilt_yaw)
+    "tracking-tilt_yaw-circle": ("sosm_tracking:tilt_yaw", "circle_1hz", world(17), None),
+    "tracking-tilt_yaw-eight": ("sosm_tracking:tilt_yaw", "figure_eight", world(18), None),
+    "lee-tilt_yaw-helix": ("lee_se3:tilt_yaw", "helix", world(19), None),
+    "pid-tilt_yaw-eight": ("cascaded_pid:tilt_yaw", "figure_eight", world(20), None),
     "tracking-figure_eight": ("sosm_tracking", "figure_eight", world(2), None),
     "lee-helix": ("lee_se3", "helix", world(3), None),
     "tracking-heavy": ("sosm_tracking", "helix", world(4, vehicle={"mass_kg": 0.422 * 1.3}), None),
@@ -217,17 +234,10 @@ def test_a_parameter_the_kernel_does_not_know_stops_the_engine():
         pack_controller(TrackingSosm(tr.gains, p))
 
 
-@pytest.mark.parametrize("ctrl,field,value", [
-    (c, "attitude_construction", "tilt_yaw") for c in ("sosm_tracking", "lee_se3", "cascaded_pid")] + [
-    (c, "angular_feedforward", True) for c in ("sosm_tracking", "lee_se3")])
-def test_a_branch_the_kernel_does_not_implement_stops_the_engine_with_its_field_and_value(ctrl, field, value):
-    c = CONTROLLERS[ctrl]
-    params = c.params if ctrl == "sosm_tracking" else c.p
-    p = dataclasses.replace(params, **{field: value})
-    c2 = TrackingSosm(c.gains, p) if ctrl == "sosm_tracking" else type(c)(p)
-    with pytest.raises(ConfigError, match=f"{field} = 'heading' only, is 'tilt_yaw'" if value == "tilt_yaw"
-                       else f"{field} = False only, is True"):
-        pack_controller(c2)
+@pytest.mark.parametrize("ctrl", ["sosm_tracking", "lee_se3"])
+def test_a_branch_the_kernel_does_not_implement_stops_the_engine_with_its_field_and_value(ctrl):
+    with pytest.raises(ConfigError, match="angular_feedforward = False only, is True"):
+        pack_controller(with_params(CONTROLLERS[ctrl], angular_feedforward=True))
 
 
 def test_the_delay_compensation_and_a_radio_stop_the_engine():

@@ -64,13 +64,15 @@ LAW_PAPER, LAW_TRACKING, LAW_LEE, LAW_PID = 0, 1, 2, 3
 (S_KD, S_GAMMA, S_ALPHA, S_KSD, S_SIGMA_MAX, S_K1, S_K2, S_K1B, S_K2B, S_L1, S_L2, S_MASS, S_G,
  S_SIZE) = _offsets(3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1)
 # tracking mode's position loop, after the SOSM gains
-(T_KP, T_KV, T_KI, T_INT_MAX, T_INT_ZONE, T_TILT, T_TMIN, T_TMAX, T_HYST, T_END) = [
-    S_SIZE + k for k in _offsets(3, 3, 3, 1, 3, 1, 1, 1, 1)]
+(T_KP, T_KV, T_KI, T_INT_MAX, T_INT_ZONE, T_TILT, T_TMIN, T_TMAX, T_HYST, T_CONSTR, T_END) = [
+    S_SIZE + k for k in _offsets(3, 3, 3, 1, 3, 1, 1, 1, 1, 1)]
 # Lee SE(3)
-(L_MASS, L_G, L_J, L_KX, L_KV, L_KR, L_KW, L_TILT, L_TMAX, L_SIZE) = _offsets(1, 1, 9, 3, 3, 3, 3, 1, 1)
+(L_MASS, L_G, L_J, L_KX, L_KV, L_KR, L_KW, L_TILT, L_TMAX, L_CONSTR, L_SIZE) = _offsets(1, 1, 9, 3, 3, 3, 3, 1, 1, 1)
 # cascaded PID
 (P_MASS, P_G, P_POS_P, P_VEL_P, P_VEL_I, P_VEL_D, P_VEL_I_MAX, P_ATT_P, P_RATE_P, P_RATE_I, P_RATE_D,
- P_RATE_I_MAX, P_RATE_MAX, P_TILT, P_TMAX, P_SIZE) = _offsets(1, 1, 3, 3, 3, 3, 1, 3, 3, 3, 3, 1, 3, 1, 1)
+ P_RATE_I_MAX, P_RATE_MAX, P_TILT, P_TMAX, P_CONSTR, P_SIZE) = _offsets(1, 1, 3, 3, 3, 3, 1, 3, 3, 3, 3, 1, 3, 1, 1, 1)
+# *_CONSTR: the attitude construction (flatness.CONSTRUCTIONS)
+CONSTR_HEADING, CONSTR_TILT_YAW = 0.0, 1.0
 C_SIZE = max(T_END, L_SIZE, P_SIZE)
 
 # --- reference row R --------------------------------------------------------------------------
@@ -431,10 +433,31 @@ def attitude_from_acceleration(ax, ay, az, yaw):
 
 
 @njit(cache=True)
-def body_rate_feedforward(ax, ay, az, jx, jy, jz, yaw, yaw_rate):
+def attitude_tilt_yaw(ax, ay, az, yaw):
+    """flatness.attitude_tilt_yaw: q_tilt ⊗ q_z(ψ)."""
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    z0, z1, z2 = ax / n, ay / n, az / n
+    w = math.sqrt(pmax(0.0, 2.0 * (1.0 + z2)))
+    if w > 1e-9:
+        t0, t1, t2, t3 = 0.5 * w, -z1 / w, z0 / w, 0.0
+    else:
+        t0, t1, t2, t3 = 0.0, 1.0, 0.0, 0.0
+    return qmul(t0, t1, t2, t3, math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+@njit(cache=True)
+def attitude(ax, ay, az, yaw, construction):
+    """flatness.CONSTRUCTIONS[construction]."""
+    if construction == CONSTR_TILT_YAW:
+        return attitude_tilt_yaw(ax, ay, az, yaw)
+    return attitude_from_acceleration(ax, ay, az, yaw)
+
+
+@njit(cache=True)
+def body_rate_feedforward(ax, ay, az, jx, jy, jz, yaw, yaw_rate, construction):
     eps = 2e-5
-    qa = attitude_from_acceleration(ax - eps * jx, ay - eps * jy, az - eps * jz, yaw - eps * yaw_rate)
-    qb = attitude_from_acceleration(ax + eps * jx, ay + eps * jy, az + eps * jz, yaw + eps * yaw_rate)
+    qa = attitude(ax - eps * jx, ay - eps * jy, az - eps * jz, yaw - eps * yaw_rate, construction)
+    qb = attitude(ax + eps * jx, ay + eps * jy, az + eps * jz, yaw + eps * yaw_rate, construction)
     d0, d1, d2, d3 = qmul(qa[0], -qa[1], -qa[2], -qa[3], qb[0], qb[1], qb[2], qb[3])
     if d0 < 0.0:
         d0, d1, d2, d3 = -d0, -d1, -d2, -d3
@@ -542,8 +565,8 @@ def tracking_step(C, ks, s, tg, dt):
         a0 *= kappa
         a1 *= kappa
         ax, ay, az = limit_specific_force(a0, a1, a2, g, C[T_TILT], C[T_TMAX] / C[S_MASS])
-        qde = attitude_from_acceleration(ax, ay, az, tg[12])
-        wd = body_rate_feedforward(ax, ay, az, tg[9], tg[10], tg[11], tg[12], tg[13])
+        qde = attitude(ax, ay, az, tg[12], C[T_CONSTR])
+        wd = body_rate_feedforward(ax, ay, az, tg[9], tg[10], tg[11], tg[12], tg[13], C[T_CONSTR])
         zb = qrotate(s[6], s[7], s[8], s[9], 0.0, 0.0, 1.0)
         thrust = C[S_MASS] * py_sum3(ax * zb[0], ay * zb[1], az * zb[2])
         thrust = pmin(C[T_TMAX], pmax(C[T_TMIN], thrust))
@@ -580,8 +603,8 @@ def lee_step(C, s, tg, dt):
         a1 = tg[7] + C[L_KX + 1] * (tg[1] - s[1]) + C[L_KV + 1] * (tg[4] - s[4])
         a2 = tg[8] + C[L_KX + 2] * (tg[2] - s[2]) + C[L_KV + 2] * (tg[5] - s[5])
         f0, f1, f2 = limit_specific_force(a0, a1, a2 + g, g, C[L_TILT], math.inf)
-        qd = attitude_from_acceleration(f0, f1, f2, tg[12])
-        wd0, wd1, wd2 = body_rate_feedforward(f0, f1, f2, tg[9], tg[10], tg[11], tg[12], tg[13])
+        qd = attitude(f0, f1, f2, tg[12], C[L_CONSTR])
+        wd0, wd1, wd2 = body_rate_feedforward(f0, f1, f2, tg[9], tg[10], tg[11], tg[12], tg[13], C[L_CONSTR])
         thrust = pmin(C[L_TMAX], pmax(0.0, C[L_MASS] * py_sum3(f0 * R[2], f1 * R[5], f2 * R[8])))
     Rd = to_rotmat(qd[0], qd[1], qd[2], qd[3])
     # E = R_dᵀ R, row major
@@ -650,7 +673,7 @@ def pid_step(C, ks, s, tg, dt):
         ks[K_HAS_V] = 1.0
         g = C[P_G]
         f0, f1, f2 = limit_specific_force(acc0, acc1, acc2 + g, g, C[P_TILT], math.inf)
-        qd = attitude_from_acceleration(f0, f1, f2, tg[12])
+        qd = attitude(f0, f1, f2, tg[12], C[P_CONSTR])
         wff = (0.0, 0.0, tg[13])
         zb = qrotate(s[6], s[7], s[8], s[9], 0.0, 0.0, 1.0)
         thrust = pmin(C[P_TMAX], pmax(0.0, C[P_MASS] * py_sum3(f0 * zb[0], f1 * zb[1], f2 * zb[2])))

@@ -80,16 +80,17 @@ def nominal_mixer(world: SimParams) -> MixerParams:
 _SOSM_FIELDS = ("kd_diag", "gamma_diag", "alpha", "k_sd", "sigma_max", "k1", "k2", "k1_bar", "k2_bar", "l1",
                 "l2", "mass_kg", "gravity_mps2")
 _TRACKING_FIELDS = ("kp_diag", "kv_diag", "ki_diag", "integral_max_mps2", "integral_zone_m", "tilt_max_rad",
-                    "thrust_min_n", "thrust_max_n", "short_way_hysteresis")
+                    "thrust_min_n", "thrust_max_n", "short_way_hysteresis", "attitude_construction")
 _LEE_FIELDS = ("mass_kg", "gravity_mps2", "inertia_flu_kgm2", "kx", "kv", "kr_rad_s2", "kw_rad_s", "tilt_max_rad",
-               "thrust_max_n")
+               "thrust_max_n", "attitude_construction")
 _PID_FIELDS = ("mass_kg", "gravity_mps2", "pos_p", "vel_p", "vel_i", "vel_d", "vel_i_max_mps2", "att_p", "rate_p",
-               "rate_i", "rate_d", "rate_i_max_nm", "rate_max_rps", "tilt_max_rad", "thrust_max_n")
+               "rate_i", "rate_d", "rate_i_max_nm", "rate_max_rps", "tilt_max_rad", "thrust_max_n", "attitude_construction")
 
 
 # Fields the kernel implements at one value only (the scalar core's other branches are not ported):
 # packing refuses any other value with the field's name and value.
-_FIXED = {"attitude_construction": "heading", "angular_feedforward": False, "predictor.enabled": False}
+_FIXED = {"angular_feedforward": False, "predictor.enabled": False}
+_CODES = {"attitude_construction": {"heading": K.CONSTR_HEADING, "tilt_yaw": K.CONSTR_TILT_YAW}}
 
 
 def _values(obj, names: tuple[str, ...]) -> list[float]:
@@ -111,6 +112,8 @@ def _values(obj, names: tuple[str, ...]) -> list[float]:
     out: list[float] = []
     for n in names:
         v = getattr(obj, n)
+        if n in _CODES:
+            v = _CODES[n][v]
         out += [float(x) for x in v] if isinstance(v, tuple) else [float(v)]
     return out
 
@@ -129,7 +132,7 @@ def pack_controller(ctrl) -> tuple[int, np.ndarray]:
         _values(p, _LEE_FIELDS)
         # the instance's K_R, K_Ω [N·m/rad, N·m·s/rad]: the gains per unit inertia times its diagonal
         v = [p.mass_kg, p.gravity_mps2, *p.inertia_flu_kgm2, *p.kx, *p.kv, *ctrl.kR, *ctrl.kW, p.tilt_max_rad,
-             p.thrust_max_n]
+             p.thrust_max_n, _CODES["attitude_construction"][p.attitude_construction]]
         law = K.LAW_LEE
     elif isinstance(ctrl, CascadedPid):
         v = _values(ctrl.p, _PID_FIELDS)
