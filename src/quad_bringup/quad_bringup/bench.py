@@ -34,12 +34,14 @@ def _bench_world():
     import dataclasses
 
     from . import config
-    from .control_bench import controllers, load
+    from .control_bench import controllers, load, world_link
     d = config.config_dir()
     b, world = load(d / "control_bench.yaml", d)
     world = dataclasses.replace(world, command_timeout_s=b.hold_command_timeout_s)
-    return b, world, controllers(d / "control_bench.yaml", d / "controller_tracking_75hz.yaml",
-                                 d / "controller_flight_75hz.yaml")
+    # the ideal_10ms world's (no radio); the delay-compensated ones have no kernel
+    cs = controllers(d / "control_bench.yaml", d / "controller_tracking_75hz.yaml", d / "controller_flight_75hz.yaml",
+                     d / "controller_tracking_75hz_radio.yaml", world_link(b, "ideal_10ms").latency_s)
+    return b, world, {n: c for n, c in cs.items() if not n.endswith("_pred")}
 
 
 def _batch(ctrl, world, scenario, n: int):
