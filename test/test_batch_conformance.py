@@ -37,8 +37,22 @@ from quad_sosm_control.trajectories import Circle, FigureEight, Step
 TOL = 1e-9
 BENCH, WORLD = cb.load(CONFIG / "control_bench.yaml", CONFIG)
 WORLD = dataclasses.replace(WORLD, command_timeout_s=BENCH.hold_command_timeout_s)
-CONTROLLERS = cb.controllers(CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml",
-                             CONFIG / "controller_flight_75hz.yaml")
+# the ideal_10ms world's controllers (no radio); the compensated ones (*_pred) have no kernel
+CONTROLLERS = {n: c for n, c in cb.controllers(
+    CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml", CONFIG / "controller_flight_75hz.yaml",
+    CONFIG / "controller_tracking_75hz_radio.yaml", cb.world_link(BENCH, "ideal_10ms").latency_s).items()
+    if not n.endswith("_pred")}
+
+
+def with_params(ctrl, **fields):
+    """The controller with some fields of its parameter set changed (a fresh instance)."""
+    if isinstance(ctrl, TrackingSosm):
+        return TrackingSosm(ctrl.gains, dataclasses.replace(ctrl.params, **fields))
+    return type(ctrl)(dataclasses.replace(ctrl.p, **fields))
+
+
+CONTROLLERS.update({f"{n}:tilt_yaw": with_params(CONTROLLERS[n], attitude_construction="tilt_yaw")
+                    for n in ("sosm_tracking", "lee_se3", "cascaded_pid")})
 S0 = tuple(BENCH.start_enu_m)
 R = BENCH.circle_radius_m
 CENTER = (S0[0] - R, S0[1], S0[2])
@@ -79,7 +93,13 @@ def com_shifted(w, dx, dy):
 
 J = WORLD.vehicle.inertia_flu_kgm2
 CASES = {    # id: (controller, scenario, world, thrust gain)
-    **{f"{c}-{s}": (c, s, world(), None) for c in CONTROLLERS for s in ("step", "circle_1hz", "paper_loop")},
+    **{f"{c}-{s}": (c, s, world(), None) for c in CONTROLLERS if ":" not in c
+       for s in ("step", "circle_1hz", "paper_loop")},
+    # attitude_construction tilt_yaw (flatness.attitude_tilt_yaw)
+    "tracking-tilt_yaw-circle": ("sosm_tracking:tilt_yaw", "circle_1hz", world(17), None),
+    "tracking-tilt_yaw-eight": ("sosm_tracking:tilt_yaw", "figure_eight", world(18), None),
+    "lee-tilt_yaw-helix": ("lee_se3:tilt_yaw", "helix", world(19), None),
+    "pid-tilt_yaw-eight": ("cascaded_pid:tilt_yaw", "figure_eight", world(20), None),
     "tracking-figure_eight": ("sosm_tracking", "figure_eight", world(2), None),
     "lee-helix": ("lee_se3", "helix", world(3), None),
     "tracking-heavy": ("sosm_tracking", "helix", world(4, vehicle={"mass_kg": 0.422 * 1.3}), None),
@@ -97,6 +117,13 @@ CASES = {    # id: (controller, scenario, world, thrust gain)
         "angular_velocity_noise_rps": 0.0, "jitter_s": 0.0}), None),
     "paper-ground-crash": ("sosm_paper", "step", world(11), None),   # scenario below: a step into the ground
     "tracking-error-crash": ("sosm_tracking", "circle_1hz", world(12, mocap={"latency_s": 0.09}), None),
+    # the motion-capture driver: body-frame ω released at once (the model before vrpn_mocap's), a
+    # server faster than the driver's poll (bursts of two), server stamps (the harness uses the capture time)
+    "tracking-body-omega-no-poll": ("sosm_tracking", "figure_eight", world(14, mocap={
+        "twist_angular_frame": "body", "driver_poll_hz": 0.0}), None),
+    "lee-bursts": ("lee_se3", "circle_1hz", world(15, mocap={"rate_hz": 240.0, "driver_poll_hz": 100.0}), None),
+    "pid-slow-poll-server-stamps": ("cascaded_pid", "step", world(16, mocap={
+        "driver_poll_hz": 30.0, "stamps": "server", "server_clock_offset_s": 12.5}), None),
 }
 
 
@@ -205,6 +232,31 @@ def test_a_parameter_the_kernel_does_not_know_stops_the_engine():
     p = WithPredictor(**{f.name: getattr(tr.params, f.name) for f in dataclasses.fields(TrackingParams)})
     with pytest.raises(ConfigError, match="predictor_delay_s"):
         pack_controller(TrackingSosm(tr.gains, p))
+
+
+@pytest.mark.parametrize("ctrl", ["sosm_tracking", "lee_se3"])
+def test_a_branch_the_kernel_does_not_implement_stops_the_engine_with_its_field_and_value(ctrl):
+    with pytest.raises(ConfigError, match="angular_feedforward = False only, is True"):
+        pack_controller(with_params(CONTROLLERS[ctrl], angular_feedforward=True))
+
+
+def test_the_delay_compensation_and_a_radio_stop_the_engine():
+    comp = cb.controllers(CONFIG / "control_bench.yaml", CONFIG / "controller_tracking_75hz.yaml",
+                          CONFIG / "controller_flight_75hz.yaml", CONFIG / "controller_tracking_75hz_radio.yaml",
+                          cb.world_link(BENCH, "realistic").latency_s)
+    with pytest.raises(ConfigError, match="predictor.Compensated.*sosm_tracking_pred"):
+        pack_controller(comp["sosm_tracking_pred"])
+    tr = CONTROLLERS["sosm_tracking"]
+    on = dataclasses.replace(tr.params, predictor=dataclasses.replace(tr.params.predictor, enabled=True))
+    with pytest.raises(ConfigError, match="predictor.enabled = False only, is True"):
+        pack_controller(TrackingSosm(tr.gains, on))
+    link = cb.world_link(BENCH, "realistic")
+    with pytest.raises(ConfigError, match="no radio.*link"):
+        engine.pack([dataclasses.replace(spec_of("sosm_tracking-step"), link=link)])
+    engine.pack([dataclasses.replace(spec_of("sosm_tracking-step"), link=cb.world_link(BENCH, "ideal_10ms"))])
+    no_twist = dataclasses.replace(spec_of("sosm_tracking-step"), world=world(mocap={"stream_velocity": False}))
+    with pytest.raises(ConfigError, match="stream_velocity"):
+        engine.pack([no_twist])
 
 
 def test_the_numpy_alternative_is_the_scalar_plant():
