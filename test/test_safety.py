@@ -561,3 +561,28 @@ def test_the_input_cannot_hide_a_tumble_from_the_crash_detector():
     detector needs (found when the input's limit was 35 rad/s: the 1 N·m flip went unseen for 0.4 s)."""
     with pytest.raises(ConfigError, match="input.max_angular_rate_rps .*crash unseen"):
         dc.replace(P, input=dc.replace(P.input, max_angular_rate_rps=2.0 * S.crash_rate_max_rps))
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_quintic_trajectory_extent_holds_the_path_and_is_tight_when_finely_sampled(seed):
+    """With accelerations the extent is the box of the Bernstein control points: it holds every densely
+    sampled point (convex hull), and for a smooth path sampled at 50 Hz (a figure eight, as the mission's
+    circle) it exceeds the dense extent by < 0.1 mm (h² |a| / 20 ≤ 1e-4 m with h = 0.02 s, |a| ≤ 4.9 m/s²)."""
+    rng = np.random.default_rng(seed)
+    ts = np.cumsum(rng.uniform(0.2, 1.0, 6))
+    tr = Sampled(list(ts - ts[0]), [tuple(p) for p in rng.uniform(-1, 1, (6, 3))],
+                 [tuple(v) for v in rng.uniform(-3, 3, (6, 3))], [tuple(a) for a in rng.uniform(-5, 5, (6, 3))])
+    dense = np.array([tr.at(t).pos_enu for t in np.linspace(0.0, tr.duration_s, 20001)])
+    lo, hi = tr.extent()
+    assert np.all(dense >= np.array(lo) - 1e-12) and np.all(dense <= np.array(hi) + 1e-12)
+    w = 2 * np.pi / 4.0
+    t = np.arange(0.0, 4.0 + 1e-9, 0.02)
+    pos = np.stack([np.sin(w * t), 0.5 * np.sin(2 * w * t), 1.0 + 0.0 * t], axis=1)
+    vel = np.stack([w * np.cos(w * t), w * np.cos(2 * w * t), 0.0 * t], axis=1)
+    acc = np.stack([-w * w * np.sin(w * t), -2 * w * w * np.sin(2 * w * t), 0.0 * t], axis=1)
+    eight = Sampled(list(t), [tuple(p) for p in pos], [tuple(v) for v in vel], [tuple(a) for a in acc])
+    dense = np.array([eight.at(x).pos_enu for x in np.linspace(0.0, 4.0, 40001)])
+    lo, hi = eight.extent()
+    assert np.all(dense >= np.array(lo) - 1e-12) and np.all(dense <= np.array(hi) + 1e-12)
+    np.testing.assert_allclose(lo, dense.min(axis=0), atol=1e-4)
+    np.testing.assert_allclose(hi, dense.max(axis=0), atol=1e-4)
