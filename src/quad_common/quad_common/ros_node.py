@@ -25,6 +25,7 @@ from typing import Any, Generic, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -55,6 +56,20 @@ def latched_qos(depth: int = 1) -> QoSProfile:
 
 
 LATCHED_QOS = latched_qos(1)
+
+
+def quiet_publisher() -> PublisherEventCallbacks:
+    """``event_callbacks`` for a publisher off the control loop's path (logs, internal signals, diagnostics):
+    no QoS-event handlers. rclpy gives every publisher and subscription two by default (incompatible QoS,
+    incompatible type, each a warning), and the default executor rebuilds its wait set with every one of them
+    at each wake-up: ~7 us of Python each (docs/benchmarks.md, "Where the node path's time goes"). The
+    loop's inputs and its command keep theirs; the subscriber's side still warns."""
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_subscription() -> SubscriptionEventCallbacks:
+    """``event_callbacks`` for a subscription off the loop's path (quiet_publisher): the publisher's side warns."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
 # Parameters rclpy declares on every node by itself.

@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
-                                   run_node, set_stamp, stamp_to_s)
+                                   quiet_publisher, quiet_subscription, run_node, set_stamp, stamp_to_s)
 from quad_common.stamps import stamp_to_ns
 
 from . import input_log
@@ -76,23 +76,28 @@ class ControllerNode(Node):
         self._sub_pose = self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
         if p.input.velocity_source in ("twist", "auto"):
             self._sub_twist = self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
-        self.create_subscription(PoseStamped, "command_pose", self._on_command_pose, 10)
-        self.create_subscription(MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10)
-        self.create_subscription(String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)
+        for t, name, cb, qos in ((PoseStamped, "command_pose", self._on_command_pose, 10),
+                                 (MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10),
+                                 (String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)):
+            self.create_subscription(t, name, cb, qos, event_callbacks=quiet_subscription())
         self._rejected_vehicle_states = 0
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_PUB_QOS)
-        self.pub_state = self.create_publisher(String, "flight_state", LATCHED_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.pub_transitions = self.create_publisher(String, "~/transitions", latched_qos(50))
-        self.pub_requests = self.create_publisher(String, "~/requests", latched_qos(100))
-        self.pub_input_log = self.create_publisher(String, "~/input_log", latched_qos(100))
+        # Off the loop's path: no QoS-event handlers to add to every wait set (quiet_publisher); the
+        # mocap subscriptions and the command keep rclpy's incompatible-QoS warnings.
+        def pub(t, name, qos):
+            return self.create_publisher(t, name, qos, event_callbacks=quiet_publisher())
+        self.pub_state = pub(String, "flight_state", LATCHED_QOS)
+        self.pub_diag = pub(DiagnosticArray, "/diagnostics", 10)
+        self.pub_transitions = pub(String, "~/transitions", latched_qos(50))
+        self.pub_requests = pub(String, "~/requests", latched_qos(100))
+        self.pub_input_log = pub(String, "~/input_log", latched_qos(100))
         if p.publish_internal_signals:
-            self.pub_sq = self.create_publisher(Vector3Stamped, "~/s_q", 10)
-            self.pub_sigma = self.create_publisher(Vector3Stamped, "~/sigma", 10)
-            self.pub_tau_a = self.create_publisher(Vector3Stamped, "~/tau_a", 10)
-            self.pub_tau_p = self.create_publisher(Vector3Stamped, "~/tau_p", 10)
-            self.pub_qe = self.create_publisher(QuaternionStamped, "~/attitude_error", 10)
-            self.pub_ref = self.create_publisher(PoseStamped, "~/reference", 10)
+            self.pub_sq = pub(Vector3Stamped, "~/s_q", 10)
+            self.pub_sigma = pub(Vector3Stamped, "~/sigma", 10)
+            self.pub_tau_a = pub(Vector3Stamped, "~/tau_a", 10)
+            self.pub_tau_p = pub(Vector3Stamped, "~/tau_p", 10)
+            self.pub_qe = pub(QuaternionStamped, "~/attitude_error", 10)
+            self.pub_ref = pub(PoseStamped, "~/reference", 10)
         for name, fn in (("arm", self.core.arm), ("disarm", self.core.disarm), ("takeoff", self.core.takeoff),
                          ("land", self.core.land), ("start_trajectory", self.core.start_builtin),
                          ("preflight_passed", self.core.acknowledge_preflight)):
