@@ -74,6 +74,7 @@ class ControllerNode(Node):
         # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self._sub_pose = self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
+        self._sub_twist = None
         if p.input.velocity_source in ("twist", "auto"):
             self._sub_twist = self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
         for t, name, cb, qos in ((PoseStamped, "command_pose", self._on_command_pose, 10),
@@ -133,11 +134,12 @@ class ControllerNode(Node):
         return time.monotonic_ns() - waited, now - waited
 
     @staticmethod
-    def _queued(sub, first) -> list:
-        """The message in hand and what the subscription's queue already holds behind it (a burst, or the
-        backlog of a process starved of CPU), oldest first, as (msg, info): newest wins. ``take_message`` is
-        what rclpy's executor itself calls to take a message (executors.py, _take_subscription)."""
-        out = [first]
+    def _queued(sub, first=None) -> list:
+        """The message in hand (if any) and what the subscription's queue already holds behind it (a burst,
+        or the backlog of a process starved of CPU), oldest first, as (msg, info): newest wins.
+        ``take_message`` is what rclpy's executor itself calls to take a message (executors.py,
+        _take_subscription); a message taken here leaves the executor nothing to take, and no callback."""
+        out = [] if first is None else [first]
         with sub.handle:
             while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                 out.append(m)
@@ -186,6 +188,11 @@ class ControllerNode(Node):
         self.pub_state.publish(String(data=self.core.state.value))
 
     def _publish(self, cmd: Command | None, t_in: float | None = None) -> None:
+        self._send(cmd, t_in)
+        self._finish(cmd)
+
+    def _send(self, cmd: Command | None, t_in: float | None = None) -> None:
+        """The command on the wire: the first thing done once the core has computed it."""
         if cmd is not None:
             m = WrenchStamped()
             exact = self._stamps.get(cmd.stamp_s)
@@ -200,8 +207,11 @@ class ControllerNode(Node):
             if t_in is not None:
                 self._proc_us.append((time.perf_counter() - t_in) * 1e6)
                 self._latencies.append(self._now() - self.core.input.stamps.local_s(cmd.stamp_s))   # stamp on this clock
-            if cmd.output is not None and self.params.value.publish_internal_signals:
-                self._publish_signals(cmd)
+
+    def _finish(self, cmd: Command | None) -> None:
+        """What follows a command, after it went out: internal signals, transitions, flight state."""
+        if cmd is not None and cmd.output is not None and self.params.value.publish_internal_signals:
+            self._publish_signals(cmd)
         self._after()
 
     def _publish_signals(self, cmd: Command) -> None:
@@ -229,7 +239,17 @@ class ControllerNode(Node):
 
     # --- callbacks --------------------------------------------------------------------------
     def _on_pose(self, msg: PoseStamped, info) -> None:
-        batch = self._queued(self._sub_pose, (msg, info))
+        self._poses(self._queued(self._sub_pose, (msg, info)))
+        if self._sub_twist is not None:
+            # vrpn_mocap sends a sample's twist right behind its pose, and the command waits for the pair:
+            # taken now, not after the executor's next wake-up (~0.2 ms of Python for its wait set).
+            self._twists(self._queued(self._sub_twist))
+
+    def _on_twist(self, msg: TwistStamped, info) -> None:
+        self._twists(self._queued(self._sub_twist, (msg, info)))
+        self._poses(self._queued(self._sub_pose))
+
+    def _poses(self, batch: list) -> None:
         for k, (m, inf) in enumerate(batch):
             t_in = time.perf_counter()
             self._poses_window += 1
@@ -238,11 +258,12 @@ class ControllerNode(Node):
             self._remember(pose.stamp_s, m.header.stamp)
             rx, now = self._received(inf)
             old = k < len(batch) - 1
+            cmd = self.core.on_pose(pose, rx * 1e-9, now * 1e-9, old)
+            self._send(cmd, t_in)
             self._log_input(input_log.POSE, stamp_to_ns(m.header.stamp), rx, now, old)
-            self._publish(self.core.on_pose(pose, rx * 1e-9, now * 1e-9, old), t_in)
+            self._finish(cmd)
 
-    def _on_twist(self, msg: TwistStamped, info) -> None:
-        batch = self._queued(self._sub_twist, (msg, info))
+    def _twists(self, batch: list) -> None:
         for k, (m, inf) in enumerate(batch):
             t_in = time.perf_counter()
             v, w = m.twist.linear, m.twist.angular
@@ -250,8 +271,10 @@ class ControllerNode(Node):
             self._remember(tw.stamp_s, m.header.stamp)
             rx, now = self._received(inf)
             old = k < len(batch) - 1
+            cmd = self.core.on_twist(tw, rx * 1e-9, now * 1e-9, old)
+            self._send(cmd, t_in)
             self._log_input(input_log.TWIST, stamp_to_ns(m.header.stamp), rx, now, old)
-            self._publish(self.core.on_twist(tw, rx * 1e-9, now * 1e-9, old), t_in)
+            self._finish(cmd)
 
     def _on_watchdog(self) -> None:
         rx, now = self._rx_ns(), self._now_ns()
