@@ -16,7 +16,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from quad_common.ros_node import NodeParams, diagnostics, run_node
+from quad_common.ros_node import NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node
 from quad_common.config import ConfigError
 
 from .bag_format import BagError
@@ -55,7 +55,7 @@ class RecorderNode(Node):
         p = self.params.value
         self.rec = Recorder(p, custom_data={"recorded_by": "quad_recorder"})
         self._subs = {}
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_publisher())
         self.create_timer(p.discovery_period_s, self._discover)
         self.create_timer(max(0.01, min(0.1, p.flush_period_s or 0.1)), self.rec.poll)
         self.create_timer(1.0, self._diagnostics)
@@ -85,7 +85,8 @@ class RecorderNode(Node):
                 continue
             self._subs[topic] = self.create_subscription(
                 cls, topic, lambda data, t=topic: self.rec.on_message(t, self.get_clock().now().nanoseconds, data),
-                _qos(*sub_qos, self.rec.params.queue_depth), raw=True)
+                _qos(*sub_qos, self.rec.params.queue_depth), raw=True,
+                event_callbacks=quiet_subscription())     # QoS chosen from the offers: nothing to warn of; ~40 fewer waitables per wake-up
             self.get_logger().info(f"recording {topic} ({types[0]}, {'reliable' if sub_qos[0] else 'best effort'}"
                                    f"{', transient local' if sub_qos[1] else ''})")
 

@@ -40,7 +40,7 @@ from std_msgs.msg import Float64MultiArray
 
 from quad_common.config import ConfigError, param_names
 from quad_common.domain import NotIsolated, guard_simulation
-from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, run_node, set_stamp
+from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, run_node, set_stamp
 
 from .disturbances import Disturbances
 from .pwm_stage import open_stage
@@ -66,10 +66,12 @@ class SimNode(Node):
         base = f"/vrpn_mocap/{p.rigid_body}"
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
         self.pub_twist = None          # created at the first twist, as vrpn_mocap does
-        self.pub_odom = self.create_publisher(Odometry, "~/odom", 10)
-        self.pub_motors = self.create_publisher(JointState, "~/motors", 10)
-        self.pub_clock = self.create_publisher(Clock, "/clock", 10) if self.lockstep else None
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # Ground truth, clock and diagnostics: no QoS-event handlers in every wait set (quiet_publisher).
+        self.pub_odom = self.create_publisher(Odometry, "~/odom", 10, event_callbacks=quiet_publisher())
+        self.pub_motors = self.create_publisher(JointState, "~/motors", 10, event_callbacks=quiet_publisher())
+        self.pub_clock = (self.create_publisher(Clock, "/clock", 10, event_callbacks=quiet_publisher())
+                          if self.lockstep else None)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_publisher())
         self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS)
         self._waiting_for: tuple[int, int] | None = None
         self._matched = False
