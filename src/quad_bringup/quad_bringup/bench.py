@@ -219,12 +219,14 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
     d = config.config_dir()
     env, _lease = fly.ros_env(None, "quadfly bench ros")
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    res: dict = {"python": platform.python_version(), "machine": platform.machine()}
+    res: dict = {"python": platform.python_version(), "machine": platform.machine(),
+                 "load_average_1min": os.getloadavg()[0]}
+    from .bringup_node import LatencyProbe, controller_wake_us, ros_init, ros_shutdown
+    res.update(controller_wake_us([d / "controller_flight_75hz.yaml", d / "controller_sim.yaml"]))
     with tempfile.TemporaryDirectory() as tmp:
         group = ProcessGroup(Path(tmp) / "logs", env)
         group.start(NodeSpec("sosm_controller", "sosm_controller",
                              [d / "controller_flight_75hz.yaml", d / "controller_sim.yaml"]))
-        from .bringup_node import LatencyProbe, ros_init, ros_shutdown
         ros_init()
         probe = LatencyProbe("quad", 75.0)
         try:
@@ -247,6 +249,9 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
 
 def print_ros(res: dict) -> None:
     print(f"quadfly bench ros  (Python {res['python']}, {res['machine']})")
+    print(f"  load average (1 min) at the start: {res['load_average_1min']:.2f} (a shared host: compare runs back to back)")
+    print(f"  one wake-up of the default executor in sosm_controller: {res['controller_wake_us']:.0f} us "
+          f"({res['controller_waitables']} QoS-event waitables; without them {res['controller_wake_no_waitables_us']:.0f} us)")
     print(f"  pose -> command_wrench through sosm_controller, 75 Hz, {res['latency_samples']} samples: "
           f"p50 {res['latency_p50_ms']:.2f} ms, p99 {res['latency_p99_ms']:.2f} ms, max {res['latency_max_ms']:.2f} ms")
     for key, what in (("", "lockstep mission"), ("recorded_", "lockstep mission, recorded (quad_recorder)")):

@@ -67,6 +67,48 @@ def _duration(t_s: float) -> Duration:
     return d
 
 
+def controller_wake_us(params_files, wakes: int = 1000, reps: int = 7) -> dict:
+    """What one wake-up of rclpy's default executor costs the controller node (built here, in this process,
+    from ``params_files``): a guard condition triggered and spun ``wakes`` times, median of ``reps``; with
+    its QoS-event waitables and without them (what they cost). No DDS traffic: the wait set's own Python."""
+    import statistics
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    from quad_sosm_control.controller_node import ControllerNode
+    args = ["quadfly_bench", "--ros-args"] + [a for f in params_files for a in ("--params-file", str(f))]
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        gc = node.create_guard_condition(lambda: None)
+        waitables = list(node.waitables)
+
+        def run() -> float:
+            t0 = time.perf_counter()
+            for _ in range(wakes):
+                gc.trigger()
+                ex.spin_once(timeout_sec=1.0)
+            return (time.perf_counter() - t0) / wakes * 1e6
+        run()
+        full, bare = [], []
+        for _ in range(reps):       # interleaved: a load that changes during the run hits both alike
+            full.append(run())
+            for w in waitables:
+                node.remove_waitable(w)
+            bare.append(run())
+            for w in waitables:
+                node.add_waitable(w)
+        ex.remove_node(node)
+        node.destroy_node()
+        return {"controller_wake_us": statistics.median(full), "controller_wake_no_waitables_us": statistics.median(bare),
+                "controller_waitables": len(waitables), "controller_subscriptions": len(list(node.subscriptions)),
+                "controller_services": len(list(node.services))}
+    finally:
+        rclpy.try_shutdown()
+
+
 class LatencyProbe(Node):
     """Publishes pose+twist at ``rate_hz`` (wall clock) like vrpn_mocap and times each command_wrench
     that carries the stamp of one of them: latency = receipt - publication, on this process's clock."""
