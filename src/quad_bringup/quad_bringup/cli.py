@@ -53,13 +53,18 @@ def _fly(args) -> int:
     d = config.config_dir()
     sim_files = args.sim or [d / "paper_vehicle.yaml", d / "sim_flight.yaml"]
     # Tracking mode, what a real flight uses: it holds position under calibration error (paper mode, for
-    # reproducing the paper, has no integral: 11 cm off in HIL from a 1 % thrust-map error).
-    ctrl_files = args.controller or [d / "controller_tracking_75hz.yaml"]
+    # reproducing the paper, has no integral: 11 cm off in HIL from a 1 % thrust-map error). Through the
+    # bridge and a radio (HIL), its delay-compensated set: the 10 ms set keeps a damping ratio of 0.02
+    # behind 25 ms more, and the compensated one takes the bridge's measured latency.
+    ctrl_files = args.controller or [d / ("controller_tracking_75hz_radio.yaml" if args.hil
+                                          else "controller_tracking_75hz.yaml")]
     hil = None
     if args.hil:
-        hil = fly.HilSpec(link=args.link, baud=args.baud, loss=args.loss, latency_s=args.latency,
-                          jitter_s=args.jitter, corruption=args.corruption, garbage_per_s=args.garbage,
-                          shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding)
+        radio = {k: v for k, v in (("loss", args.loss), ("latency_s", args.latency), ("jitter_s", args.jitter))
+                 if v is not None}
+        hil = fly.HilSpec(link=args.link, baud=args.baud, corruption=args.corruption, garbage_per_s=args.garbage,
+                          shaper=not args.no_shaper, bridge_files=tuple(args.bridge or ()), encoding=args.encoding,
+                          **radio)
     s = fly.fly(Path(args.out), sim_files, ctrl_files, args.mission or d / "mission.yaml", args.domain_id,
                 args.timeout, progress=not args.quiet, hil=hil, key_file=Path(args.key_file) if args.key_file else None,
                 record=not args.no_record, recorder_files=args.recorder)
@@ -164,7 +169,7 @@ def _link_probe(args) -> int:
     finally:
         ep.transport.close()
     ctrl = args.controller or str(config.config_dir().relative_to(config.config_dir().parent) /
-                                  "controller_tracking_75hz.yaml")
+                                  "controller_tracking_75hz_radio.yaml")
     print(link_probe.report(res, p, ctrl))
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + "\n")
@@ -179,7 +184,7 @@ def _flight(args) -> int:
     fp = _tools_params(real_flight.FlightParams, "quadfly_flight", args.settings or d / "real_flight.yaml")
     tp = _tools_params(teleop.TeleopParams, "quadfly_teleop", None)
     return real_flight.flight(Path(args.out), args.rigid_body, args.serial_port, Path(args.key),
-                              args.controller or [d / "controller_tracking_75hz.yaml"], _bridge_files(args),
+                              args.controller or [d / "controller_tracking_75hz_radio.yaml"], _bridge_files(args),
                               args.recorder or [d / "recorder.yaml"], fp, tp, args.domain_id,
                               console=not args.no_console)
 
@@ -238,7 +243,7 @@ def _gains(args) -> int:
     motors = config.load_sim_node([args.vehicle or d / "paper_vehicle.yaml", args.sim or d / "sim_flight.yaml"]).motors
     import dataclasses
     motors = dataclasses.replace(motors, time_constant_s=args.motor_lag)
-    spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors)
+    spec = margins.LoopSpec(args.rate, args.latency, plant.vehicle, motors, args.link_latency)
     res = margins.margins(spec, gains, tracking)
     print(json.dumps(res, indent=2))
     if args.json:
@@ -273,7 +278,8 @@ def _bench(args) -> int:
         bench.print_bridge(res)
     elif args.bench_cmd == "control":
         from .control_bench import bench_control
-        res = bench_control(Path(args.out), args.bench_file, args.tracking, args.paper, args.only, not args.quiet)
+        res = bench_control(Path(args.out), args.bench_file, args.tracking, args.paper, args.only, not args.quiet,
+                            args.compensated, tuple(args.worlds))
         print(Path(args.out, "results.md").read_text())
         print(f"results.json, results.md and plots in {args.out}/", file=sys.stderr)
         return 0
@@ -307,7 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--sim", action="append", help="params file(s) of quad_sim (default: "
                     "config/paper_vehicle.yaml + config/sim_flight.yaml); repeat for several")
     pf.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default: "
-                    "config/controller_tracking_75hz.yaml, tracking mode as on a real vehicle; the paper's law: "
+                    "config/controller_tracking_75hz.yaml, tracking mode as on a real vehicle; with --hil its delay-compensated "
+                    "set config/controller_tracking_75hz_radio.yaml; the paper's law: "
                     "config/controller_flight_75hz.yaml); repeat for several")
     pf.add_argument("--mission", help="params file with the quadfly_mission section (default config/mission.yaml)")
     pf.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID for the flight (default: a free one "
@@ -322,9 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "onboard PWM stage (the sim in real time)")
     h.add_argument("--link", choices=("udp", "serial"), default="udp", help="udp, or a pty serial pair via the shaper")
     h.add_argument("--baud", type=int, default=57600, help="serial: baud rate the shaper imposes")
-    h.add_argument("--loss", type=float, default=0.0, help="shaper: probability a frame is lost")
-    h.add_argument("--latency", type=float, default=0.0, help="shaper: one-way latency [s]")
-    h.add_argument("--jitter", type=float, default=0.0, help="shaper: extra latency in [0, jitter] [s]")
+    # the link defaults are a realistic radio (fly.HilSpec): 0.020 + [0, 0.010] s one way, 1 % loss
+    h.add_argument("--loss", type=float, help="shaper: probability a frame is lost (default 0.01)")
+    h.add_argument("--latency", type=float, help="shaper: one-way latency [s] (default 0.020: with the jitter, the "
+                   "25 ± 5 ms of a SiK/XBee radio at 57 600 baud)")
+    h.add_argument("--jitter", type=float, help="shaper: extra latency in [0, jitter] [s] (default 0.010)")
     h.add_argument("--corruption", type=float, default=0.0, help="shaper: probability a frame has a bit flipped")
     h.add_argument("--garbage", type=float, default=0.0, help="shaper: garbage bursts per second")
     h.add_argument("--no-shaper", action="store_true", help="udp: bridge straight to the stage")
@@ -378,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--key", required=True, help="the signing key file paired with the vehicle (mode 600)")
     pr.add_argument("--out", required=True, help="flight folder: preflight report, bag, logs")
     pr.add_argument("--controller", action="append", help="params file(s) of sosm_controller (default "
-                    "config/controller_tracking_75hz.yaml)")
+                    "config/controller_tracking_75hz_radio.yaml: tracking mode compensating the radio's measured latency)")
     pr.add_argument("--bridge", action="append", help="params file(s) of quad_bridge (default config/bridge.yaml)")
     pr.add_argument("--recorder", action="append", help="params file(s) of quad_recorder (default config/recorder.yaml)")
     pr.add_argument("--domain-id", type=int, help="the real-flight domain (default $ROS_DOMAIN_ID, else 0)")
@@ -402,18 +411,21 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--key-file", help="signing key (default: the bridge file's link.key_file)")
     s.add_argument("--count", type=int, help="exchanges (default: quadfly_link_probe.count)")
     s.add_argument("--controller", help="the controller file for the gains check line "
-                                        "(default config/controller_tracking_75hz.yaml)")
+                                        "(default config/controller_tracking_75hz_radio.yaml)")
     s.add_argument("--settings", help="params file with quadfly_link_probe (default config/vehicle_tools.yaml)")
     s.add_argument("--json", help="also write the result (every RTT) to this file")
     s.set_defaults(func=_link_probe)
 
     pg = sub.add_parser("gains", help="gain-set tools")
     gsub = pg.add_subparsers(dest="gains_cmd", required=True)
-    s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency and motor lag")
+    s = gsub.add_parser("check", help="stability margins of a gain set sampled at a rate, with latency, radio latency "
+                        "and motor lag (and the file's delay compensation)")
     s.add_argument("--gains", help="params file with the sosm_controller gains (paper mode)")
     s.add_argument("--controller", help="a whole sosm_controller params file: checked in its mode (paper or tracking)")
     s.add_argument("--rate", type=float, required=True, help="controller rate [Hz]")
     s.add_argument("--latency", type=float, default=0.0, help="motion-capture latency [s]")
+    s.add_argument("--link-latency", type=float, default=0.0, help="radio latency, controller to vehicle, one way [s] "
+                   "(a compensated tracking file keeps its own configured delays: the delay margin is beyond both)")
     s.add_argument("--motor-lag", type=float, default=0.0, help="motor time constant [s]")
     s.add_argument("--vehicle", help="params file with the vehicle (default config/paper_vehicle.yaml)")
     s.add_argument("--sim", help="params file with the motor geometry (default config/sim_flight.yaml)")
@@ -476,11 +488,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "[µs/B] (MicroPython on an RP2040: a few µs; 10 is pessimistic)")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
-    s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID")
+    s = bsub.add_parser("control", help="tracking quality: SOSM (paper, tracking), Lee SE(3), cascaded PID, with and "
+                        "without delay compensation, in the realistic world (radio) and the 10 ms one")
     s.add_argument("--out", required=True, help="output directory: results.json, results.md, plots")
     s.add_argument("--bench-file", help="scenarios and baseline gains (default config/control_bench.yaml)")
     s.add_argument("--tracking", help="tracking-mode controller file (default config/controller_tracking_75hz.yaml)")
     s.add_argument("--paper", help="paper-mode controller file (default config/controller_flight_75hz.yaml)")
+    s.add_argument("--compensated", help="tracking-mode file with delay compensation, whose predictor the compensated "
+                   "baselines share (default config/controller_tracking_75hz_radio.yaml)")
+    s.add_argument("--worlds", nargs="+", choices=("realistic", "ideal_10ms"), default=["realistic", "ideal_10ms"],
+                   help="worlds to fly (default both)")
     s.add_argument("--only", nargs="+", help="scenarios whose name contains one of these")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_bench)

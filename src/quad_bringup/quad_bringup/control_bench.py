@@ -1,12 +1,18 @@
 """``quadfly bench control``: the SOSM (paper mode and tracking mode) against the controllers users
-would pick instead (Lee's SE(3) controller, a PX4-style cascaded PID), on one harness and one world.
+would pick instead (Lee's SE(3) controller, a PX4-style cascaded PID), each of the three tracking laws
+with and without delay compensation (``quad_sosm_control.predictor``), on one harness and two worlds.
 
-World: the paper's vehicle, motors with thrust-to-weight 3 and a 30 ms first-order lag, driven
+Worlds: ``realistic`` has the radio of a ground-station loop between the controller and the vehicle
+(one-way latency ``link_latency_s`` ± ``link_jitter_s``, uniform, in order, ``link_loss`` of the
+commands lost; a SiK/XBee link at 57 600 baud); ``ideal_10ms`` has none. Both: the paper's vehicle, motors with thrust-to-weight 3 and a 30 ms first-order lag, driven
 through the suite's priority mixer (``quad_bridge.mixer``: yaw given up first, then roll/pitch, then
 collective; what the bridge runs for a real vehicle) with the true geometry, motion capture at 75 Hz with 10 ms latency, 1 ms jitter and noise (0.5 mm,
 2 mrad, 0.01 m/s, 0.02 rad/s per axis), plant RK4 at 1 kHz (config/sim_flight.yaml). Each controller
 runs once per motion-capture sample, on that sample, with the measured interval; its command is held
-until the next one. Every run starts hovering at the start point and settles ``settle_s`` first.
+by the vehicle from its arrival until the next one arrives. A compensated controller is told the
+world's nominal delays (its predictor's ``link_latency_s`` is the world's mean) and sees the
+reference at the instant its command takes effect (``lookahead_s``). Every run starts hovering at the
+start point and settles ``settle_s`` first.
 
 Scores (truth against the reference, at each sample's release):
   step     overshoot [%] and 2 % settling time of the stepped axis; RMS/max of the 3-D error
@@ -21,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import platform
 import sys
 import time
 from dataclasses import dataclass
@@ -39,11 +46,13 @@ from quad_sosm_control.baselines import CascadedPid, LeeParams, LeeSe3, PaperSos
 from quad_sosm_control.control_api import AttitudeTarget, State, Target
 from quad_sosm_control.flatness import FlatPoint
 from quad_sosm_control.gains import SosmGains
+from quad_sosm_control.predictor import Compensated, Predictor
 from quad_sosm_control.references import PaperLoopParams, PaperLoopReference
 from quad_sosm_control.tracking import TrackingParams, TrackingSosm
 from quad_sosm_control.trajectories import Circle, FigureEight, Step
 
 from . import config
+from .radio import Link, Radio
 
 Vec3 = tuple[float, float, float]
 
@@ -72,6 +81,23 @@ class BenchParams(Validated):
     robust_dropout_s: float = param("motion-capture outage length", "s", lo=0.0, hi=3600.0)
     robust_dropout_probability: float = param("random dropouts during the robustness cases", "", lo=0.0, hi=0.5)
     crash_error_m: float = param("error counted as a crash", "m", lo=0.0, lo_open=True, hi=1000.0)
+    link_latency_s: float = param("realistic world: the radio's one-way latency (mean)", "s", lo=0.0, hi=0.3)
+    link_jitter_s: float = param("realistic world: the latency varies uniformly by ± this", "s", lo=0.0, hi=0.1)
+    link_loss: float = param("realistic world: probability that a command is lost on the radio", "", lo=0.0, hi=0.5)
+    horizon_bounds_s: tuple[float, ...] = param("realistic world: the compensated tracking set flown with its prediction "
+                                                "horizon cut to each of these, right and wrong model", "s",
+                                                lo=0.0, hi=0.2)
+
+    def _validate(self) -> None:
+        if self.link_jitter_s > self.link_latency_s:
+            self._fail("link_jitter_s", f"must not exceed link_latency_s = {self.link_latency_s}")
+
+
+WORLDS = ("realistic", "ideal_10ms")
+
+
+def world_link(b: BenchParams, world: str) -> Link:
+    return Link(b.link_latency_s, b.link_jitter_s, b.link_loss) if world == "realistic" else Link()
 
 
 @dataclass
@@ -139,6 +165,8 @@ def scenarios(b: BenchParams, world: SimParams) -> list[Scenario]:
         "robust_mass": dataclasses.replace(world, vehicle=dataclasses.replace(v, mass_kg=v.mass_kg * b.robust_mass_factor)),
         "robust_inertia": dataclasses.replace(world, vehicle=dataclasses.replace(
             v, inertia_flu_kgm2=tuple(x * b.robust_inertia_factor for x in J))),
+        "robust_model": dataclasses.replace(world, vehicle=dataclasses.replace(
+            v, mass_kg=v.mass_kg * b.robust_mass_factor, inertia_flu_kgm2=tuple(x * b.robust_inertia_factor for x in J))),
         "robust_gust": dataclasses.replace(world, disturbances=dataclasses.replace(
             world.disturbances, gust_force_w_n=tuple(b.robust_gust_n), gust_start_s=b.settle_s + 1.5 * T,
             gust_duration_s=b.robust_gust_duration_s)),
@@ -155,7 +183,13 @@ def _angle_between(q1, q2) -> float:
     return qt.angle(qt.mul(qt.conj(q1), q2))
 
 
-def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -> dict:
+def lookahead_s(controller, dt_s: float) -> float:
+    """How far ahead of the sample a controller wants its reference (a compensated one: its horizon)."""
+    f = getattr(controller, "lookahead_s", None)
+    return f(dt_s) if f is not None else 0.0
+
+
+def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int, link: Link = Link()) -> dict:
     w = sc.sim or world
     w = dataclasses.replace(w, mocap=dataclasses.replace(w.mocap, seed=int(seed)),
                             command_timeout_s=b.hold_command_timeout_s)
@@ -169,32 +203,43 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
                               mp.thrust_max_n))
     sim.set_motor_commands(list(mixer.mix(hover, (0.0, 0.0, 0.0)).thrust_n))
     controller.reset()
+    record = getattr(controller, "record", None)
+    radio = Radio(link, int(seed))
+    world_omega = w.mocap.twist_angular_frame == "world"
     t0 = b.settle_s
     t_end = t0 + sc.duration_s
     last_stamp = None
     rows = []                    # t, truth xyz, ref xyz, att err, q_w..z truth
+    step_s = []                  # wall time of each controller step (speed is reported, never asserted)
     crashed, why = False, ""
-    while sim.t_s < t_end and not crashed:
-        samples = sim.advance_to_next_event(t_end)
-        if not samples:
-            break                        # the last plant step before t_end is done
+    dt_plant = w.plant_dt_s
+    while sim.t_s < t_end - 1e-9 and not crashed:
+        nxt = min(sim.next_event_s, sim.mocap.next_capture_s, radio.next_arrival_s, t_end)
+        samples = sim.advance_to(max(sim.t_s + dt_plant, nxt))
+        for u in radio.arrived(sim.t_s):
+            sim.set_motor_commands(u)
         for smp in samples:
             t = smp.stamp_s - t0
-            tgt = sc.target(t) if t >= 0 else (
-                Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
             dt = 0.0 if last_stamp is None else smp.stamp_s - last_stamp
             last_stamp = smp.stamp_s
-            # The controllers take body rates; vrpn_mocap (and the sim impersonating it) gives them in the
-            # world frame: converted here as the controller node's input layer does (mocap_input.py).
-            omega_flu = qt.rotate(qt.conj(smp.q_wb), smp.omega) if w.mocap.twist_angular_frame == "world" else smp.omega
-            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega_flu), tgt, dt)
+            ta = t + lookahead_s(controller, dt)
+            tgt = sc.target(ta) if ta >= 0 else (
+                Target(FlatPoint(tuple(start))) if sc.kind != "loop" else sc.target(0.0))
+            omega = qt.rotate(qt.conj(smp.q_wb), smp.omega) if world_omega else smp.omega
+            t_step = time.perf_counter()
+            cmd = controller.step(State(smp.pos_w, smp.vel_w, smp.q_wb, omega), tgt, dt)
+            step_s.append(time.perf_counter() - t_step)
             if not (math.isfinite(cmd.thrust_n) and all(math.isfinite(x) for x in cmd.torque_flu)):
                 crashed, why = True, "non-finite command"
                 break
-            sim.set_motor_commands(list(mixer.mix(cmd.thrust_n, cmd.torque_flu).thrust_n))
+            if record is not None:
+                record(cmd.thrust_n, cmd.torque_flu)
+            radio.send(sim.t_s, list(mixer.mix(cmd.thrust_n, cmd.torque_flu).thrust_n))
+            for u in radio.arrived(sim.t_s):
+                sim.set_motor_commands(u)
             st = sim.state
             tt = sim.t_s - t0
-            ref_now = sc.target(tt) if tt >= 0 else tgt
+            ref_now = sc.target(tt) if tt >= 0 else sc.target(-1.0) if sc.kind != "loop" else sc.target(0.0)
             att = _angle_between(st.q_wb, ref_now.attitude.q_enu_flu) if ref_now.attitude is not None else math.nan
             rows.append((tt, *st.pos_w, *ref_now.point.pos_enu, att, *st.q_wb))
             err = math.dist(st.pos_w, ref_now.point.pos_enu)
@@ -203,7 +248,8 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
             elif sc.kind != "loop" and err > b.crash_error_m:      # the loop's recovery starts 4 m off
                 crashed, why = True, f"error {err:.2f} m"
     a = np.array(rows)
-    out = {"seed": int(seed), "crashed": crashed, "crash_reason": why, "_trace": a if len(a) else None}
+    out = {"seed": int(seed), "crashed": crashed, "crash_reason": why, "_trace": a if len(a) else None,
+           "step_us_p50": float(np.median(step_s) * 1e6) if step_s else math.nan}
     if crashed:
         out["crash_time_s"] = float(a[-1, 0]) if len(a) else 0.0
     if not len(a) or (crashed and sc.kind != "loop"):
@@ -244,16 +290,32 @@ def run(controller, sc: Scenario, world: SimParams, b: BenchParams, seed: int) -
     return out
 
 
-def controllers(bench_file: Path, tracking_file: Path, paper_file: Path) -> dict:
-    def section(node):
-        return node_params(bench_file, node)
-    lee = LeeSe3(from_params(LeeParams, section("lee_se3"), source=f"{bench_file} [lee_se3]"))
-    pid = CascadedPid(from_params(PidParams, section("cascaded_pid"), source=f"{bench_file} [cascaded_pid]"))
-    tr = node_params(tracking_file, "sosm_controller")
-    tracking = TrackingSosm(from_params(SosmGains, tr, "gains.", strict=False, source=str(tracking_file)),
-                            from_params(TrackingParams, tr, "tracking.", strict=False, source=str(tracking_file)))
-    paper = PaperSosm(config.load_gains(paper_file))
-    return {c.name: c for c in (tracking, paper, lee, pid)}
+def _tracking(path: Path) -> TrackingSosm:
+    tr = node_params(path, "sosm_controller")
+    return TrackingSosm(from_params(SosmGains, tr, "gains.", strict=False, source=str(path)),
+                        from_params(TrackingParams, tr, "tracking.", strict=False, source=str(path)))
+
+
+def controllers(bench_file: Path, tracking_file: Path, paper_file: Path, compensated_file: Path,
+                link_latency_s: float) -> dict:
+    """The benchmark's controllers; the compensated ones share the predictor of ``compensated_file``
+    (its tracking.predictor), told the world's link latency."""
+    def section(node, cls):
+        return from_params(cls, node_params(bench_file, node), source=f"{bench_file} [{node}]")
+    lee_p, pid_p = section("lee_se3", LeeParams), section("cascaded_pid", PidParams)
+    lee_pp, pid_pp = section("lee_se3_pred", LeeParams), section("cascaded_pid_pred", PidParams)
+    comp = _tracking(compensated_file)
+    pp = dataclasses.replace(comp.params.predictor, link_latency_s=link_latency_s)
+    comp = TrackingSosm(comp.gains, dataclasses.replace(comp.params, predictor=pp))
+
+    def predictor(mass_kg, gravity_mps2):
+        return Predictor(pp, mass_kg, gravity_mps2)
+    out = [_tracking(tracking_file),
+           Compensated(comp, predictor(comp.gains.mass_kg, comp.gains.gravity_mps2)),
+           PaperSosm(config.load_gains(paper_file)),
+           LeeSe3(lee_p), Compensated(LeeSe3(lee_pp), predictor(lee_pp.mass_kg, lee_pp.gravity_mps2)),
+           CascadedPid(pid_p), Compensated(CascadedPid(pid_pp), predictor(pid_pp.mass_kg, pid_pp.gravity_mps2))]
+    return {c.name: c for c in out}
 
 
 FIELDS = ("rms_m", "max_m", "overshoot_pct", "settling_s", "radius_m", "attitude_error_max_deg", "altitude_lost_m",
@@ -261,7 +323,11 @@ FIELDS = ("rms_m", "max_m", "overshoot_pct", "settling_s", "radius_m", "attitude
 
 
 def summarise(runs: list[dict]) -> dict:
-    """Per controller and scenario: median and worst (max, or min for loops_completed) over seeds."""
+    """Per world, controller and scenario: median and worst (max, or min for loops_completed) over seeds."""
+    return {wn: _summarise([r for r in runs if r["world"] == wn]) for wn in dict.fromkeys(r["world"] for r in runs)}
+
+
+def _summarise(runs: list[dict]) -> dict:
     out: dict = {}
     for r in runs:
         out.setdefault(r["controller"], {}).setdefault(r["scenario"], []).append(r)
@@ -281,9 +347,20 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def markdown(summary: dict, meta: dict) -> str:
+    lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
+    for wn, sm in summary.items():
+        lines += [f"### World `{wn}`: {meta['worlds'][wn]}", ""] + _table(sm) + [""]
+    steps = meta.get("step_us_p50", {})
+    if steps:
+        lines += ["Controller step, median over all runs (wall time on the machine that ran it, "
+                  f"{meta.get('machine', '')}) [µs]: " + ", ".join(f"{c} {v:.0f}" for c, v in steps.items()), ""]
+    return "\n".join(lines)
+
+
+def _table(summary: dict) -> list[str]:
     cs = list(summary)
     scen = list(next(iter(summary.values())))
-    lines = [f"Seeds {meta['seeds']}; median (worst) over seeds; ✗ = crashed in n of {len(meta['seeds'])} runs.", ""]
+    lines = []
 
     def cell(d, f, scale=1.0, fmt="{:.1f}"):
         if f not in d:
@@ -303,10 +380,11 @@ def markdown(summary: dict, meta: dict) -> str:
             rows = rows + [("radius_m", "flown radius [m]", 1, "{:.3f}")]
         for f, label, scale, fmt in rows:
             lines.append(f"| {s} | {label} | " + " | ".join(cell(summary[c][s], f, scale, fmt) for c in cs) + " |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
-def plots(traces: dict, out: Path) -> list[str]:
+def plots(traces: dict, out: Path, suffix: str = "") -> list[str]:
+    """Figures of seed 1; ``suffix`` goes into the file names (one set per world)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -327,11 +405,11 @@ def plots(traces: dict, out: Path) -> list[str]:
         ax.set_ylabel("y [m]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title(title)
+        ax.set_title(title + suffix.replace("_", ", ", 1))
         fig.tight_layout()
-        fig.savefig(out / f"{scen}.png", dpi=110)
+        fig.savefig(out / f"{scen}{suffix}.png", dpi=110)
         plt.close(fig)
-        files.append(f"{scen}.png")
+        files.append(f"{scen}{suffix}.png")
     for scen, col, label in (("step_1m", 1, "x [m]"), ("paper_loop", 3, "z [m]")):
         fig, ax = plt.subplots(figsize=(8, 4))
         for c, a in traces.get(scen, {}).items():
@@ -344,21 +422,81 @@ def plots(traces: dict, out: Path) -> list[str]:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        ax.set_title({"step_1m": "Step of 1 m in x (seed 1)", "paper_loop": "The paper's loop: altitude (seed 1)"}[scen])
+        ax.set_title({"step_1m": "Step of 1 m in x (seed 1)", "paper_loop": "The paper's loop: altitude (seed 1)"}[scen]
+                     + suffix.replace("_", ", ", 1))
         fig.tight_layout()
-        fig.savefig(out / f"{scen}.png", dpi=110)
+        fig.savefig(out / f"{scen}{suffix}.png", dpi=110)
         plt.close(fig)
-        files.append(f"{scen}.png")
+        files.append(f"{scen}{suffix}.png")
     return files
 
 
-def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=None, only=None, progress=True) -> dict:
+HORIZON_SCENARIOS = ("circle_0.3hz", "robust_model")
+
+
+def horizon_effect(b: BenchParams, world: SimParams, scs: list[Scenario], compensated_file: Path, progress: bool) -> dict:
+    """The compensated tracking set in the realistic world with its horizon bound at each of
+    ``horizon_bounds_s``, with the disturbance observer off (the model error unseen) and on; on the
+    0.3 Hz circle with the right model and with the wrong one (mass +30 %, inertia ×1.5)."""
+    base = _tracking(compensated_file)
+    link = world_link(b, "realistic")
+    by_name = {s.name: s for s in scs}
+    rows = []
+    for bound in b.horizon_bounds_s:
+        for observer in (False, True):
+            pp = dataclasses.replace(base.params.predictor, link_latency_s=link.latency_s, horizon_max_s=bound,
+                                     disturbance_observer=observer)
+            law = TrackingSosm(base.gains, dataclasses.replace(base.params, predictor=pp))
+            c = Compensated(law, Predictor(pp, base.gains.mass_kg, base.gains.gravity_mps2))
+            for name in HORIZON_SCENARIOS:
+                rs = [run(c, by_name[name], world, b, int(seed), link) for seed in b.seeds]
+                for r in rs:
+                    r.pop("_trace", None)
+                ok = [r["rms_m"] for r in rs if not r["crashed"]]
+                rows.append({"horizon_max_s": bound, "observer": observer, "scenario": name,
+                             "crashed": sum(r["crashed"] for r in rs), "rms_m_median": float(np.median(ok)) if ok else None,
+                             "horizon_s": c.lookahead_s(1.0 / world.mocap.rate_hz)})
+                if progress:
+                    print(f"[bench control] horizon bound {bound * 1e3:3.0f} ms, observer {'on ' if observer else 'off'} "
+                          f"{name:<14}: {rows[-1]['rms_m_median']}", file=sys.stderr, flush=True)
+    return {"rows": rows, "file": compensated_file.name}
+
+
+def horizon_markdown(h: dict) -> str:
+    lines = [f"### The horizon bound (`{h['file']}`, realistic world): 0.3 Hz circle RMS [cm], median of the seeds", "",
+             "| horizon bound [ms] | horizon flown [ms] | observer | right model | mass +30 %, inertia ×1.5 |",
+             "|---|---|---|---|---|"]
+    cells: dict = {}
+    for r in h["rows"]:
+        v = "✗" if r["rms_m_median"] is None else f"{r['rms_m_median'] * 100:.1f}"
+        if r["crashed"] and r["rms_m_median"] is not None:
+            v += f" ✗{r['crashed']}"
+        cells.setdefault((r["horizon_max_s"], r["observer"], r["horizon_s"]), {})[r["scenario"]] = v
+    for (bound, obs, hz), d in cells.items():
+        lines.append(f"| {bound * 1e3:.0f} | {hz * 1e3:.1f} | {'on' if obs else 'off'} | {d.get('circle_0.3hz', '—')} | "
+                     f"{d.get('robust_model', '—')} |")
+    return "\n".join(lines) + "\n"
+
+
+def world_text(b: BenchParams, world: SimParams, name: str) -> str:
+    m, mp = world.mocap, world.motors
+    k = world_link(b, name)
+    radio = (f"radio {k.latency_s * 1e3:.0f} ± {k.jitter_s * 1e3:.0f} ms, {k.loss * 100:.0f} % loss" if k.latency_s
+             else "no radio")
+    return (f"motion capture {m.rate_hz:.0f} Hz / {m.latency_s * 1e3:.0f} ms, {radio}, motors "
+            f"{mp.time_constant_s * 1e3:.0f} ms, thrust-to-weight "
+            f"{4 * mp.thrust_max_n / (world.vehicle.mass_kg * world.vehicle.gravity_mps2):.1f}, "
+            f"plant {1 / world.plant_dt_s:.0f} Hz")
+
+
+def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=None, only=None, progress=True,
+                  compensated_file=None, worlds=WORLDS, controller_names=None) -> dict:
     d = config.config_dir()
     bench_file = Path(bench_file or d / "control_bench.yaml")
     tracking_file = Path(tracking_file or d / "controller_tracking_75hz.yaml")
     paper_file = Path(paper_file or d / "controller_flight_75hz.yaml")
+    compensated_file = Path(compensated_file or d / "controller_tracking_75hz_radio.yaml")
     b, world = load(bench_file, d)
-    ctrls = controllers(bench_file, tracking_file, paper_file)
     scs = scenarios(b, world)
     if only:
         names = [s.name for s in scs]
@@ -368,30 +506,44 @@ def bench_control(out: Path, bench_file=None, tracking_file=None, paper_file=Non
                               f"{', '.join(names)}")
     out.mkdir(parents=True, exist_ok=True)
     runs, traces = [], {}
-    total = len(ctrls) * len(scs) * len(b.seeds)
+    per_world = {wn: controllers(bench_file, tracking_file, paper_file, compensated_file,
+                                 world_link(b, wn).latency_s) for wn in worlds}
+    if controller_names:
+        per_world = {wn: {n: c for n, c in cs.items() if n in controller_names} for wn, cs in per_world.items()}
+    total = sum(len(cs) for cs in per_world.values()) * len(scs) * len(b.seeds)
     k, wall0 = 0, time.monotonic()
-    for sc in scs:
-        for name, c in ctrls.items():
-            for seed in b.seeds:
-                k += 1
-                r = run(c, sc, world, b, int(seed))
-                tr = r.pop("_trace", None)
-                if int(seed) == int(b.seeds[0]):
-                    traces.setdefault(sc.name, {})[name] = tr
-                r.update(controller=name, scenario=sc.name)
-                runs.append(r)
-                if progress:
-                    fig = ("crashed: " + r["crash_reason"]) if r["crashed"] else \
-                        ", ".join(f"{f} {r[f]:.3g}" for f in FIELDS if f in r)
-                    print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {sc.name:<16} "
-                          f"{name:<14} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
+    for wn, ctrls in per_world.items():
+        link = world_link(b, wn)
+        for sc in scs:
+            for name, c in ctrls.items():
+                for seed in b.seeds:
+                    k += 1
+                    r = run(c, sc, world, b, int(seed), link)
+                    tr = r.pop("_trace", None)
+                    if int(seed) == int(b.seeds[0]):
+                        traces.setdefault(wn, {}).setdefault(sc.name, {})[name] = tr
+                    r.update(world=wn, controller=name, scenario=sc.name)
+                    runs.append(r)
+                    if progress:
+                        fig = ("crashed: " + r["crash_reason"]) if r["crashed"] else \
+                            ", ".join(f"{f} {r[f]:.3g}" for f in FIELDS if f in r)
+                        print(f"[bench control] {k:3d}/{total} {time.monotonic() - wall0:6.1f} s  {wn:<10} "
+                              f"{sc.name:<16} {name:<18} seed {int(seed)}: {fig}", file=sys.stderr, flush=True)
     summary = summarise(runs)
+    horizon = None
+    if "realistic" in worlds and all(n in {s.name for s in scs} for n in HORIZON_SCENARIOS) and not controller_names:
+        horizon = horizon_effect(b, world, scs, compensated_file, progress)
     meta = {"seeds": [int(s) for s in b.seeds], "world": "config/paper_vehicle.yaml + config/sim_flight.yaml",
-            "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name},
+            "worlds": {wn: world_text(b, world, wn) for wn in worlds},
+            "files": {"bench": bench_file.name, "tracking": tracking_file.name, "paper": paper_file.name,
+                      "compensated": compensated_file.name},
             "command": "quadfly bench control --out " + str(out),
+            "machine": f"{platform.machine()}, Python {platform.python_version()}",
+            "step_us_p50": {c: float(np.median([r["step_us_p50"] for r in runs if r["controller"] == c]))
+                            for c in dict.fromkeys(r["controller"] for r in runs)},
             "wall_s": time.monotonic() - wall0}
-    res = {"meta": meta, "runs": runs, "summary": summary}
+    res = {"meta": meta, "runs": runs, "summary": summary, "horizon_bound": horizon}
     (out / "results.json").write_text(json.dumps(res, indent=2, default=float) + "\n")
-    (out / "results.md").write_text(markdown(summary, meta))
-    res["plots"] = plots(traces, out)
+    (out / "results.md").write_text(markdown(summary, meta) + ("\n" + horizon_markdown(horizon) if horizon else ""))
+    res["plots"] = [f for wn, tr in traces.items() for f in plots(tr, out, f"_{wn}")]
     return res

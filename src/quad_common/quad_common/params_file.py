@@ -35,7 +35,8 @@ from .config import ConfigError
 SUITE_SECTIONS = frozenset({
     "quad_sim", "sosm_controller", "quad_bridge", "quad_recorder", "quad_player",       # the nodes
     "pwm_stage",                                                                         # the stage firmware
-    "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid",
+    "quadfly_mission", "quadfly_paper", "quadfly_bench_control", "lee_se3", "cascaded_pid", "lee_se3_pred",
+    "cascaded_pid_pred",                                                                 # bench: with the predictor
     "quadfly_calibrate", "quadfly_motor_test", "quadfly_gains_certify", "quadfly_link_probe", "quadfly_teleop",
     "quadfly_flight"})
 

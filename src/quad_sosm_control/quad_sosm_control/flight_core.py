@@ -29,9 +29,10 @@ from .mocap_input import MocapInput, MocapInputParams, MocapState, PoseIn, Twist
 from .quaternion import Vec3
 from .safety import (ARM_CHECKS, FENCE_LAND, FENCE_OFF, FENCE_SOFT, Check, CrashDetector, Fence, SafetyParams,
                      VehicleState, interlocks, preflight_row, refusal)
-from .setpoints import Hold, Ramp, Sampled, Setpoint, TrajectoryParams, make_builtin
+from .setpoints import Hold, Sampled, Setpoint, TrajectoryParams, make_builtin, pose_setpoint, takeoff_landing
 from .control_api import AttitudeTarget, State, Target
 from .flatness import FlatPoint
+from .predictor import Compensated, Predictor
 from .sosm import Measurement, Output, Reference, SosmController
 from .supervisor import AIRBORNE, Failsafe, FlightState, Supervisor, SupervisorParams
 from .tracking import TrackingParams, TrackingSosm
@@ -142,6 +143,11 @@ class FlightCore:
         self.tracker = TrackingSosm(params.gains, params.tracking) if params.mode == "tracking" else None
         # one SOSM state either way: tracking mode drives the same attitude law
         self.sosm = self.tracker.sosm if self.tracker is not None else SosmController(params.gains)
+        # tracking mode: the law acts on the state when its command takes effect (tracking.predictor; with
+        # it disabled and no lead, the law's own command exactly); every command sent goes into its history
+        self.compensated = None if self.tracker is None else Compensated(self.tracker, Predictor(
+            params.tracking.predictor, params.gains.mass_kg, params.gains.gravity_mps2,
+            params.supervisor.ground_height_m))
         self._source = Hold(ZERO)
         self._source_name = "hold"
         self._source_t0 = 0.0
@@ -151,6 +157,7 @@ class FlightCore:
         self.saturated = 0
         self.non_finite_outputs = 0
         self.refused_setpoints = 0
+        self.refused_link_latencies = 0      # vehicle_state link latencies outside the predictor's range
         # safety layer (safety.py)
         self.fence = Fence(params.safety)
         self.crash = CrashDetector(params.safety, params.supervisor.landed_speed_mps)
@@ -174,6 +181,12 @@ class FlightCore:
         self.sosm.set_gains(params.gains)
         if self.tracker is not None:
             self.tracker.gains, self.tracker.params = params.gains, params.tracking
+            self.compensated.predictor.set_params(params.tracking.predictor)
+
+    def set_link_latency(self, latency_s: float | None) -> bool:
+        """The radio's measured one-way latency (the bridge's vehicle_state.link_latency_s) replaces the
+        configured one in the predictor; None: back to it. False: refused (not finite or out of range)."""
+        return self.compensated is not None and self.compensated.predictor.set_measured_link_latency(latency_s)
 
     # --- time and state ---------------------------------------------------------------------
     @property
@@ -246,7 +259,8 @@ class FlightCore:
             p = self.params.supervisor
             x, y, z = self.input.last.pos_enu
             target = (x, y, p.ground_height_m + p.takeoff_height_m)
-            self._start(Ramp((x, y, z), target, p.takeoff_speed_mps), self.input.last.t_s)
+            self._start(takeoff_landing(self.params.trajectory, (x, y, z), target, p.takeoff_speed_mps),
+                        self.input.last.t_s)
             self._reset_law()   # activation: t0 of eq. 15, σ = 0
             self._takeoff_from, self._takeoff_rise_m = (self.input.last.t_s, z), 0.0
             g = self.params.gains
@@ -262,7 +276,8 @@ class FlightCore:
     def _start_landing(self, st: MocapState) -> None:
         p = self.params.supervisor
         x, y, z = st.pos_enu
-        self._start(Ramp((x, y, z), (x, y, p.ground_height_m - p.landing_target_below_m), p.landing_speed_mps),
+        self._start(takeoff_landing(self.params.trajectory, (x, y, z),
+                                    (x, y, p.ground_height_m - p.landing_target_below_m), p.landing_speed_mps),
                     st.t_s)
 
     def command_stamp_s(self, rx_s: float, now_s: float) -> float:
@@ -275,7 +290,8 @@ class FlightCore:
 
     def emergency_stop(self, now_s: float, rx_s: float | None = None) -> tuple[tuple[bool, str], Command]:
         res = self.supervisor.emergency_stop(now_s)
-        return res, self._zero(self.command_stamp_s(now_s if rx_s is None else rx_s, now_s), "off")
+        stamp = self.command_stamp_s(now_s if rx_s is None else rx_s, now_s)
+        return res, self._zero(stamp, "off", sent_s=stamp)
 
     def set_pose_setpoint(self, pos_enu: Vec3, now_s: float) -> tuple[bool, str]:
         if self.state is not FlightState.FLYING:
@@ -288,7 +304,8 @@ class FlightCore:
         if why is not None:
             self.refused_setpoints += 1
             return False, why
-        self._start(Hold(pos_enu), now_s)
+        here = self.last_setpoint.pos_enu if self.last_setpoint is not None else self.input.last.pos_enu
+        self._start(pose_setpoint(self.params.trajectory, here, tuple(pos_enu)), now_s)
         return True, "ok"
 
     def set_trajectory(self, traj: Sampled, start_s: float, now_s: float) -> tuple[bool, str]:
@@ -312,18 +329,22 @@ class FlightCore:
     def command_trajectory(self, msg, now_s: float) -> tuple[bool, str]:
         """A command_trajectory message: anything shaped like trajectory_msgs/MultiDOFJointTrajectory
         (the node's rclpy message, or the same message decoded from a bag). Starts at its header
-        stamp (now when zero); velocities are used when every point has one."""
+        stamp (now when zero); velocities are used when every point has one, and accelerations as well
+        when every point also has one (quintic Hermite: jerk and snap for the feed-forward)."""
         try:
             times = [stamp_to_s(pt.time_from_start) for pt in msg.points]
             pos = [(pt.transforms[0].translation.x, pt.transforms[0].translation.y, pt.transforms[0].translation.z)
                    for pt in msg.points]
-            vel = None
+            vel = acc = None
             if all(len(pt.velocities) for pt in msg.points):
                 vel = [(pt.velocities[0].linear.x, pt.velocities[0].linear.y, pt.velocities[0].linear.z)
                        for pt in msg.points]
-            if not all(math.isfinite(v) for pt in pos for v in pt):
+                if all(len(pt.accelerations) for pt in msg.points):
+                    acc = [(pt.accelerations[0].linear.x, pt.accelerations[0].linear.y, pt.accelerations[0].linear.z)
+                           for pt in msg.points]
+            if not all(math.isfinite(v) for pts in (pos, vel or (), acc or ()) for pt in pts for v in pt):
                 raise ValueError("non-finite point")
-            traj = Sampled(times, pos, vel)
+            traj = Sampled(times, pos, vel, acc)
         except (IndexError, ValueError) as e:
             self.refused_setpoints += 1
             return False, str(e)
@@ -358,6 +379,10 @@ class FlightCore:
         """The bridge's view of the vehicle: kept for the interlocks; a new kill, or a stage that
         reports disarmed while airborne, makes the controller agree (EMERGENCY, motors off)."""
         self.vehicle = vs
+        if self.compensated is not None and self.params.tracking.predictor.use_measured_link_latency:
+            if not self.set_link_latency(vs.link_latency_s):     # out of range: the configured value, counted
+                self.refused_link_latencies += 1
+                self.set_link_latency(None)
         new_kill, self._vehicle_killed = vs.killed and not self._vehicle_killed, vs.killed
         sup = self.supervisor
         if sup.state in (FlightState.DISARMED, FlightState.EMERGENCY):
@@ -369,7 +394,8 @@ class FlightCore:
             sup.safety_stop(now_s, f"the vehicle's stage reports disarmed (stage state {vs.stage_state})")
         else:
             return None
-        return self._zero(self.command_stamp_s(now_s if rx_s is None else rx_s, now_s), "off")
+        stamp = self.command_stamp_s(now_s if rx_s is None else rx_s, now_s)
+        return self._zero(stamp, "off", sent_s=stamp)
 
     def tick(self, rx_s: float, now_s: float | None = None) -> Command | None:
         """Watchdog at receive time ``rx_s`` (ROS clock ``now_s``, transitions are logged on it): the
@@ -380,13 +406,13 @@ class FlightCore:
         stamp = self.command_stamp_s(rx_s, now_s)
         if fs is Failsafe.LEVEL_HOLD:
             g = self.params.gains
-            return self._emit(stamp, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level")
+            return self._emit(stamp, g.mass_kg * g.gravity_mps2, ZERO, "failsafe_level", sent_s=stamp)
         if fs is Failsafe.DESCEND:
             g = self.params.gains
             return self._emit(stamp, g.mass_kg * (g.gravity_mps2 - self.params.supervisor.descent_accel_mps2),
-                              ZERO, "failsafe_descend")
+                              ZERO, "failsafe_descend", sent_s=stamp)
         if before is not self.state:      # disarmed by the watchdog: say so to the motors at once
-            return self._zero(stamp, "off")
+            return self._zero(stamp, "off", sent_s=stamp)
         return None
 
     # --- the loop ---------------------------------------------------------------------------
@@ -415,7 +441,9 @@ class FlightCore:
         if dt > self.params.input.max_sample_gap_s:
             self._reset_law()
             dt = 0.0
-        sp = self._source.at(st.t_s - self._source_t0)
+        # tracking mode: the reference at the instant the command takes effect (0 without the predictor)
+        ahead = self.compensated.lookahead_s(dt) if self.compensated is not None else 0.0
+        sp = self._source.at(st.t_s + ahead - self._source_t0)
         if sup.state is FlightState.TAKING_OFF and sp.done:
             tol = self.params.supervisor.takeoff_tolerance_m
             if abs(st.pos_enu[2] - sp.pos_enu[2]) < tol:
@@ -443,8 +471,9 @@ class FlightCore:
             g = self.params.gains
             att = None if sp.position_control else AttitudeTarget(
                 frames.q_enu_flu_from_q_ia(sp.q_id), frames.vec_flu_from_a(sp.omega_d_a), g.mass_kg * g.gravity_mps2)
-            w = self.tracker.step(State(st.pos_enu, st.vel_enu, st.q_enu_flu, st.omega_flu),
-                                  Target(FlatPoint(sp.pos_enu, sp.vel_enu, sp.acc_enu, sp.jerk_enu), att, segment), dt)
+            w = self.compensated.step(State(st.pos_enu, st.vel_enu, st.q_enu_flu, st.omega_flu),
+                                      Target(FlatPoint(sp.pos_enu, sp.vel_enu, sp.acc_enu, sp.jerk_enu,
+                                                       snap_enu=sp.snap_enu), att, segment), dt, st.stamp_s)
             out, thrust, torque = self.tracker.last, w.thrust_n, w.torque_flu
         else:
             meas = Measurement(frames.vec_i_from_enu(st.pos_enu), frames.vec_i_from_enu(st.vel_enu),
@@ -497,8 +526,16 @@ class FlightCore:
         else:
             self.sosm.reset()
 
+    def _sent(self, stamp_s: float, sent_s: float | None, thrust: float, torque: Vec3) -> None:
+        """Every command into the predictor's history; one answering a pose leaves the controller the
+        motion capture's latency after the pose's capture (its stamp), a watchdog one at ``sent_s``."""
+        if self.compensated is not None:
+            if sent_s is None:
+                sent_s = stamp_s + self.params.tracking.predictor.mocap_latency_s
+            self.compensated.record(thrust, torque, sent_s)
+
     def _emit(self, stamp_s: float, thrust: float, torque: Vec3, source: str, out: Output | None = None,
-              ref_pos: Vec3 | None = None) -> Command:
+              ref_pos: Vec3 | None = None, sent_s: float | None = None) -> Command:
         p = self.params.supervisor
         t = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
         lim = p.torque_max_nm
@@ -508,8 +545,10 @@ class FlightCore:
         if source == "control":
             self._last_thrust_n = t
         self.commands += 1
+        self._sent(stamp_s, sent_s, t, tq)
         return Command(stamp_s, t, tq, source, self.state, self.supervisor.failsafe, out, ref_pos, sat)
 
-    def _zero(self, stamp_s: float, source: str) -> Command:
+    def _zero(self, stamp_s: float, source: str, sent_s: float | None = None) -> Command:
         self.commands += 1
+        self._sent(stamp_s, sent_s, 0.0, ZERO)
         return Command(stamp_s, 0.0, ZERO, source, self.state, self.supervisor.failsafe)
