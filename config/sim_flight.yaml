@@ -6,6 +6,8 @@ quad_sim:
     world_frame_id: world
     mode: lockstep                # lockstep (deterministic, CI) | realtime
     lockstep_timeout_s: 0.5       # wall time to wait for the command of a pose before stepping on
+    lockstep_recorder_max_lag_s: 0.05   # wait for the recorder (quad_recorder ~/progress): at most 50 ms behind, no loss
+    lockstep_recorder_topic: /quad_recorder/progress
     realtime_factor: 1.0          # realtime mode: simulated seconds per wall second
     command_timeout_s: 0.1        # a command older than this stops the motors
     odom_rate_hz: 100.0           # ground truth on ~/odom

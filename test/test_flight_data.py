@@ -379,3 +379,18 @@ def test_player_params_and_recorded_qos():
     assert publisher_qos([qos(True, True)])[:2] == (True, True)
     rel, lat, _, note = publisher_qos([qos(True, True), qos(False, False)])
     assert (rel, lat) == (True, False) and "reliable, volatile" in note
+
+
+def test_the_recorders_progress_reads_the_clock_from_its_cdr_bytes():
+    """The recorder's ~/progress is the /clock it last wrote, read from the raw CDR it records; the oracle is
+    rclpy's own serializer (both byte orders: big endian built by hand from the little-endian bytes)."""
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+    from quad_flight_data.bag_node import clock_cdr_ns
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = 12, 345678901
+    raw = serialize_message(c)
+    assert clock_cdr_ns(raw) == 12_345_678_901
+    big = b"\x00\x00" + raw[2:4] + raw[4:8][::-1] + raw[8:12][::-1]
+    assert clock_cdr_ns(big) == 12_345_678_901
+    assert clock_cdr_ns(b"\x00\x01\x00\x00") is None and clock_cdr_ns(b"\x00\x07" + raw[2:]) is None

@@ -8,6 +8,7 @@ quad_player    plays a bag onto the graph with its recorded timing and QoS (play
 from __future__ import annotations
 
 import importlib
+import struct
 import sys
 import time
 
@@ -48,6 +49,15 @@ def offered_qos(q) -> OfferedQos:
                       q.liveliness.name.lower(), q.liveliness_lease_duration.nanoseconds)
 
 
+def clock_cdr_ns(data: bytes) -> int | None:
+    """rosgraph_msgs/Clock from its CDR bytes: the encapsulation header (byte 1: 1 little, 0 big endian),
+    then builtin_interfaces/Time (int32 sec, uint32 nanosec); None if it is not that."""
+    if len(data) < 12 or data[1] not in (0, 1):
+        return None
+    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
 class RecorderNode(Node):
     def __init__(self):
         super().__init__("quad_recorder")
@@ -59,8 +69,25 @@ class RecorderNode(Node):
         self.create_timer(p.discovery_period_s, self._discover)
         self.create_timer(max(0.01, min(0.1, p.flush_period_s or 0.1)), self.rec.poll)
         self.create_timer(1.0, self._diagnostics)
+        # How far the bag has got, for a lockstep simulator (lockstep_recorder_max_lag_s) to wait on: a
+        # recorder behind by more than a reliable publisher's KEEP_LAST depth loses messages.
+        self.pub_progress = (self.create_publisher(Clock, "~/progress", 10, event_callbacks=quiet_publisher())
+                             if p.progress_period_s > 0.0 else None)
+        self._next_progress_ns = 0
         self._discover()
         self.get_logger().info(f"recording into {self.rec.path} ({p.storage}), topics: {p.topics}")
+
+    def _on_message(self, topic: str, data) -> None:
+        self.rec.on_message(topic, self.get_clock().now().nanoseconds, data)
+        if topic == "/clock" and self.pub_progress is not None:
+            # Progress is the newest /clock written (its content, not this node's clock, which its own
+            # /clock subscription may have moved on before the backlog of the other topics was taken).
+            t_ns = clock_cdr_ns(data)
+            if t_ns is not None and t_ns >= self._next_progress_ns:
+                self._next_progress_ns = t_ns + int(self.params.value.progress_period_s * 1e9)
+                c = Clock()
+                c.clock.sec, c.clock.nanosec = divmod(t_ns, 1_000_000_000)
+                self.pub_progress.publish(c)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -84,7 +111,7 @@ class RecorderNode(Node):
                 self.get_logger().warning(f"not recording {topic}: {self.rec.refused[topic]}")
                 continue
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, t=topic: self.rec.on_message(t, self.get_clock().now().nanoseconds, data),
+                cls, topic, lambda data, t=topic: self._on_message(t, data),
                 _qos(*sub_qos, self.rec.params.queue_depth), raw=True,
                 event_callbacks=quiet_subscription())     # QoS chosen from the offers: nothing to warn of; ~40 fewer waitables per wake-up
             self.get_logger().info(f"recording {topic} ({types[0]}, {'reliable' if sub_qos[0] else 'best effort'}"

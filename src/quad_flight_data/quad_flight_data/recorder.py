@@ -31,6 +31,9 @@ class RecorderParams(Validated):
                                   "loses (sqlite3 commits every message)", "s", lo=0.0, hi=60.0)
     fsync: bool = param("fsync at every flush (MCAP) / synchronous=FULL (sqlite3): survive a power loss too")
     queue_depth: int = param("subscription history depth per topic", "", lo=1, hi=100000)
+    progress_period_s: float = param("publish ~/progress (rosgraph_msgs/Clock: the log time of the newest message "
+                                     "written) this often in log time, for a lockstep sim to wait on (0: never)",
+                                     "s", lo=0.0, hi=10.0)
 
     def _validate(self) -> None:
         if not self.bag_path.strip():

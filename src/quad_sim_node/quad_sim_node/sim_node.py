@@ -40,7 +40,8 @@ from std_msgs.msg import Float64MultiArray
 
 from quad_common.config import ConfigError, param_names
 from quad_common.domain import NotIsolated, guard_simulation
-from quad_common.ros_node import MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, run_node, set_stamp
+from quad_common.ros_node import (MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
+                                   set_stamp)
 
 from .disturbances import Disturbances
 from .pwm_stage import open_stage
@@ -74,6 +75,13 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_publisher())
         self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS)
         self._waiting_for: tuple[int, int] | None = None
+        # lockstep: the recorder's progress (its ~/progress, s on the simulated clock); None: no recorder heard
+        self._recorder_t: float | None = None
+        self._recorder_lost = False
+        self.recorder_waits = self.recorder_timeouts = 0
+        if self.lockstep and p.lockstep_recorder_max_lag_s > 0.0:
+            self.create_subscription(Clock, p.lockstep_recorder_topic, self._on_recorder_progress, 10,
+                                     event_callbacks=quiet_subscription())
         self._matched = False
         self.lockstep_timeouts = 0
         self.commands = 0
@@ -135,6 +143,31 @@ class SimNode(Node):
             self._waiting_for = (m.header.stamp.sec, m.header.stamp.nanosec)
             self._matched = False
 
+    def _on_recorder_progress(self, msg: Clock) -> None:
+        self._recorder_t = msg.clock.sec + msg.clock.nanosec * 1e-9 - self._epoch
+        self._recorder_lost = False
+
+    def _wait_for_recorder(self, executor) -> None:
+        """Lockstep: hold the simulated time while the recorder is more than lockstep_recorder_max_lag_s
+        behind it. Bounded: after lockstep_timeout_s of silence the recorder is taken as gone (killed, or
+        not recording /clock) and the flight goes on without it until it reports again."""
+        p = self.params.value
+        if p.lockstep_recorder_max_lag_s <= 0.0 or self._recorder_t is None or self._recorder_lost:
+            return
+        if self.sim.t_s - self._recorder_t <= p.lockstep_recorder_max_lag_s:
+            return
+        self.recorder_waits += 1
+        deadline = time.monotonic() + p.lockstep_timeout_s
+        while self.sim.t_s - self._recorder_t > p.lockstep_recorder_max_lag_s and rclpy.ok():
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                self.recorder_timeouts += 1
+                self._recorder_lost = True
+                self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s "
+                                          f"behind and silent for {p.lockstep_timeout_s} s: no longer waiting for it")
+                return
+            executor.spin_once(timeout_sec=left)
+
     def publish_clock(self) -> None:
         c = Clock()
         set_stamp(c.clock, self._epoch + self.sim.t_s)
@@ -180,6 +213,7 @@ class SimNode(Node):
                 last_note = time.monotonic()
         period = 1.0 / self.params.value.mocap.rate_hz
         while rclpy.ok():
+            self._wait_for_recorder(executor)
             samples = self.sim.advance_to_next_event(self.sim.t_s + period)
             self.publish_clock()
             self.publish_truth()
@@ -192,8 +226,12 @@ class SimNode(Node):
                         self.lockstep_timeouts += 1
                         break
                     executor.spin_once(timeout_sec=left)
+            elif self.sim.mocap.next_release_s < self.sim.t_s + period:
+                # a capture waits for the driver's next poll (a 75 Hz server, a 100 Hz poll: one period in
+                # three has no release): step on; sleeping here cost a third of the lockstep's wall time
+                pass
             else:
-                executor.spin_once(timeout_sec=0.002)
+                executor.spin_once(timeout_sec=0.002)   # nothing captured (outage, dropouts): let the rest run
             executor.spin_once(timeout_sec=0.0)
 
     # --- realtime ---------------------------------------------------------------------------
@@ -216,7 +254,9 @@ class SimNode(Node):
         kv = {"sim_time_s": f"{s.t_s:.3f}", "sim_s_per_wall_s": f"{s.t_s / max(wall, 1e-9):.2f}",
               "commands": str(self.commands), "stale_command_steps": str(s.stale_command_steps),
               "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
-              "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground)}
+              "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground),
+              "lockstep_recorder_waits": str(self.recorder_waits),
+              "lockstep_recorder_timeouts": str(self.recorder_timeouts)}
         if self.stage is not None:
             g, c = self.stage, self.stage.counters
             kv.update({"stage_state": g.state, "stage_armed": str(g.armed), "stage_pulses_us": str(g.pulses_us),
