@@ -126,3 +126,32 @@ def test_a_simulation_refuses_a_real_flights_domain_and_leases_a_free_one(lockdi
     finally:
         flight.kill()
         flight.wait()
+
+
+def test_real_time_flights_take_turns_on_a_host(lockdir, monkeypatch):
+    """A second real-time flight waits, says for whom, and gets the turn once the first is over (its
+    process ended: the kernel drops the flock); QUAD_REALTIME_TURNS=0 does not wait."""
+    other = _child("""
+        from quad_common.domain import realtime_turn
+        t = realtime_turn("quadfly fly --hil")
+        print("held", flush=True)
+        input()
+    """, lockdir)
+    try:
+        assert other.stdout.readline().strip() == "held"
+        monkeypatch.setenv("QUAD_REALTIME_TURNS", "0")
+        assert domain.realtime_turn("skipped") is None
+        monkeypatch.setenv("QUAD_REALTIME_TURNS", "1")
+        said = []
+
+        def say(text):
+            said.append(text)
+            other.stdin.write("\n")          # the first flight ends once the second is seen waiting
+            other.stdin.flush()
+        turn = domain.realtime_turn("second", say)
+        assert other.wait(timeout=30) == 0
+        assert len(said) == 1 and f"pid {other.pid}" in said[0] and "quadfly fly --hil" in said[0]
+        turn.release()
+    finally:
+        other.kill()
+        other.wait()

@@ -15,6 +15,8 @@ import subprocess
 import time
 
 import pytest
+
+from quad_common.domain import realtime_turn
 from std_msgs.msg import Float64MultiArray
 
 from helpers import CONFIG, ROOT
@@ -54,7 +56,16 @@ class Screen:
         return self.text.rsplit("\x1b[H\x1b[2J", 1)[-1]
 
 
-def test_console_kill_with_the_controller_dead(tmp_path):
+@pytest.fixture
+def realtime_turn_held():
+    """A real-time bench takes the host's real-time turn, as quadfly fly --hil does (quad_common.domain)."""
+    turn = realtime_turn("test_teleop_ros bench", print)
+    yield
+    if turn is not None:
+        turn.release()
+
+
+def test_console_kill_with_the_controller_dead(tmp_path, realtime_turn_held):
     domain = new_domain_id()
     env = ros_env(domain)
     key = tmp_path / "link.key"

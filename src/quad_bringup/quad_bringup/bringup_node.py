@@ -265,11 +265,16 @@ class MissionNode(Node):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             _spin_once(self, timeout_sec=0.1)
+            # the setpoint topics too: a command_pose published before discovery matched it is lost (seen
+            # with two flights and another suite on 2 cores: a waypoint never flown)
             if (self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values())
+                    and self.pub_pose.get_subscription_count() > 0 and self.pub_traj.get_subscription_count() > 0
                     and not self.recorder_missing(recorder_topics)):
                 return None
         missing = [n for n, c in self.clients_.items() if not c.service_is_ready()]
-        return f"controller not ready after {timeout_s} s (services missing: {missing or 'none'}, " \
+        missing += [t for t, p in (("command_pose", self.pub_pose), ("command_trajectory", self.pub_traj))
+                    if p.get_subscription_count() == 0]
+        return f"controller not ready after {timeout_s} s (services or topics missing: {missing or 'none'}, " \
                f"flight state {self.state}, recorder lacks {self.recorder_missing(recorder_topics) or 'nothing'})"
 
     def execute(self, a: Action, now_s: float) -> None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from quad_common.config import ConfigError
+from quad_common.domain import realtime_turn
 
 from . import config
 from .mission import Mission
@@ -174,6 +175,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     _say(f"[fly] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
          f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']}  sim {sim_p.mode}, logs in {out / 'logs'}/")
 
+    turn = None if lockstep else realtime_turn("quadfly fly --hil", _say)
     group = ProcessGroup(out / "logs", env)
     old_term = signal.signal(signal.SIGTERM, lambda *a: (_ for _ in ()).throw(KeyboardInterrupt()))
     mission = Mission(mission_p)
@@ -265,6 +267,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     with open(out / "recording.json", "w") as f:
         json.dump(rec, f)
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    if turn is not None:
+        turn.release()
     domain_lease.release()
     return s
 

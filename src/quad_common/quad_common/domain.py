@@ -112,6 +112,42 @@ def _try(domain: int, purpose: str) -> DomainLease | None:
     return DomainLease(domain, fd, purpose)
 
 
+def realtime_turn(purpose: str, say=None, timeout_s: float = 1800.0) -> DomainLease | None:
+    """A turn for a real-time simulated flight (HIL): such flights on one host take turns, because two at
+    once starve each other's loops (two test suites on 2 cores: motion-capture stalls, lost vehicles),
+    while lockstep flights, which slow down instead, run beside them. Blocks until the host's turn is free
+    (``say(text)`` once while waiting); ``QUAD_REALTIME_TURNS=0`` skips it (a host with cores to spare).
+    Real flights never wait for it. Returns the held turn (``release()``), or None when skipped."""
+    if os.environ.get("QUAD_REALTIME_TURNS", "1") == "0":
+        return None
+    fd = os.open(lock_dir() / "realtime.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    deadline = time.monotonic() + timeout_s
+    told = False
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except OSError as e:
+            if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
+                os.close(fd)
+                raise
+        if not told and say is not None:
+            try:
+                who = json.loads(os.pread(fd, 4096, 0) or b"{}")
+            except ValueError:
+                who = {}
+            say(f"[fly] waiting for the real-time flight on this host to end (pid {who.get('pid', '?')}, "
+                f"{who.get('purpose', '?')}): real-time flights take turns (QUAD_REALTIME_TURNS=0: do not)")
+            told = True
+        if time.monotonic() > deadline:
+            os.close(fd)
+            raise DomainBusy(f"a real-time flight held this host's turn for more than {timeout_s:.0f} s")
+        time.sleep(0.2)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, json.dumps({"pid": os.getpid(), "purpose": purpose, "since": time.time()}).encode(), 0)
+    return DomainLease(-1, fd, purpose)
+
+
 def lease(purpose: str, domain: int | None = None, pool: range = POOL) -> DomainLease:
     """Lease ``domain``, or the first free id of ``pool`` from a random start.
 
