@@ -160,9 +160,11 @@ def test_plots_come_from_the_bag(flight, tmp_path):
     assert m["mocap"]["rate_hz"] == pytest.approx(75.0, abs=0.5)
     assert m["tracking"]["rms_m"] < 0.5 and "FLYING" in m["states"]
     # quadplot alone: t = 0 at the first arm the controller accepted (its request log), where the
-    # flight-state line ARMED then sits (same clock; the state is logged as it is published)
+    # flight-state line ARMED then sits (same clock; the state line at the recorder's log time, which may
+    # trail by the lockstep's allowed recorder lag, 50 ms, plus a delivery on a busy host: 0.25 s, against
+    # the 6 s the lines were once off)
     assert m["time_origin"] == "the controller's first accepted arm request"
-    assert min(abs(t) for t in m["figures"]["position.png"]["marks_s"]) < 0.05
+    assert min(abs(t) for t in m["figures"]["position.png"]["marks_s"]) < 0.25
     assert m["figures"]["position.png"]["t_min_s"] < 0.0          # recorded from before arming
     assert "tracking while FLYING" in (out / "summary.md").read_text()
 
@@ -206,14 +208,15 @@ def test_timed_replay_keeps_order_and_spacing(flight):
     want = want[k0:]
     assert got[:len(want)] == [s for _, s in want]
     # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time, so
-    # the arrivals follow the schedule with slope 1 (rate 1 would give 2, rate 4 0.5); a busy host only
-    # delays some of them, which cannot bring the slope below 1 and must not double it. How closely they
+    # the arrivals follow the schedule with slope 1 (rate 1 would give 2, rate 4 0.5); a busy host delays
+    # some of them, and delays early in the run tilt the fit below 1 (0.96 seen with two suites on 2
+    # cores): the bounds tell the rates apart and nothing finer. How closely they
     # follow it is a measurement, not a pass criterion (idle 2 cores: within 30 ms, median 5 ms, after a
     # constant ~10 ms delivery delay; 66 ms worst with five other suites on the same 2 cores)
     rec_t = np.array([(t - want[0][0]) * 1e-9 / rate for t, _ in want])
     arr = np.array(arrivals[:len(want)]) - arrivals[0]
     slope = np.polyfit(rec_t, arr, 1)[0]
-    assert 0.97 < slope < 1.5, slope
+    assert 0.75 < slope < 1.5, slope
     err = arr - rec_t
     err -= np.median(err)
     print(f"replay timing: slope {slope:.3f}, |error| max {np.abs(err).max() * 1e3:.1f} ms, "
