@@ -64,10 +64,7 @@ def holder(domain: int) -> dict | None:
         except OSError as e:
             if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
                 raise
-            try:
-                return json.loads(os.pread(fd, 4096, 0).decode() or "{}") or {"pid": None, "purpose": "?"}
-            except ValueError:
-                return {"pid": None, "purpose": "?"}
+            return _who(fd)
         fcntl.flock(fd, fcntl.LOCK_UN)
         return None
     finally:
@@ -97,19 +94,38 @@ class DomainLease:
         return f"DomainLease({self.domain}, {self.purpose!r})"
 
 
-def _try(domain: int, purpose: str) -> DomainLease | None:
-    path = lock_dir() / f"domain_{domain}.lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+def _who(fd: int) -> dict:
+    """The holder record of a lock file ({pid, purpose, since}; pid None when unreadable)."""
+    try:
+        return json.loads(os.pread(fd, 4096, 0).decode() or "{}") or {"pid": None, "purpose": "?"}
+    except ValueError:
+        return {"pid": None, "purpose": "?"}
+
+
+def _take(fd: int, purpose: str) -> bool:
+    """An exclusive flock on the open lock file ``fd`` without waiting, with this process's holder record
+    written into it; False while another process holds it."""
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as e:
-        os.close(fd)
         if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-            return None
+            return False
         raise
     os.ftruncate(fd, 0)
     os.pwrite(fd, json.dumps({"pid": os.getpid(), "purpose": purpose, "since": time.time()}).encode(), 0)
-    return DomainLease(domain, fd, purpose)
+    return True
+
+
+def _try(domain: int, purpose: str) -> DomainLease | None:
+    fd = os.open(lock_dir() / f"domain_{domain}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        if _take(fd, purpose):
+            return DomainLease(domain, fd, purpose)
+    except OSError:
+        os.close(fd)
+        raise
+    os.close(fd)
+    return None
 
 
 def realtime_turn(purpose: str, say=None, timeout_s: float = 1800.0) -> DomainLease | None:
@@ -125,17 +141,13 @@ def realtime_turn(purpose: str, say=None, timeout_s: float = 1800.0) -> DomainLe
     told = False
     while True:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            break
-        except OSError as e:
-            if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
-                os.close(fd)
-                raise
+            if _take(fd, purpose):
+                break
+        except OSError:
+            os.close(fd)
+            raise
         if not told and say is not None:
-            try:
-                who = json.loads(os.pread(fd, 4096, 0) or b"{}")
-            except ValueError:
-                who = {}
+            who = _who(fd)
             say(f"[fly] waiting for the real-time flight on this host to end (pid {who.get('pid', '?')}, "
                 f"{who.get('purpose', '?')}): real-time flights take turns (QUAD_REALTIME_TURNS=0: do not)")
             told = True
@@ -143,8 +155,6 @@ def realtime_turn(purpose: str, say=None, timeout_s: float = 1800.0) -> DomainLe
             os.close(fd)
             raise DomainBusy(f"a real-time flight held this host's turn for more than {timeout_s:.0f} s")
         time.sleep(0.2)
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, json.dumps({"pid": os.getpid(), "purpose": purpose, "since": time.time()}).encode(), 0)
     return DomainLease(-1, fd, purpose)
 
 

@@ -154,19 +154,16 @@ class SimNode(Node):
         p = self.params.value
         if p.lockstep_recorder_max_lag_s <= 0.0 or self._recorder_t is None or self._recorder_lost:
             return
-        if self.sim.t_s - self._recorder_t <= p.lockstep_recorder_max_lag_s:
+        def caught_up() -> bool:
+            return self.sim.t_s - self._recorder_t <= p.lockstep_recorder_max_lag_s
+        if caught_up():
             return
         self.recorder_waits += 1
-        deadline = time.monotonic() + p.lockstep_timeout_s
-        while self.sim.t_s - self._recorder_t > p.lockstep_recorder_max_lag_s and rclpy.ok():
-            left = deadline - time.monotonic()
-            if left <= 0.0:
-                self.recorder_timeouts += 1
-                self._recorder_lost = True
-                self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s "
-                                          f"behind and silent for {p.lockstep_timeout_s} s: no longer waiting for it")
-                return
-            executor.spin_once(timeout_sec=left)
+        if _timed_out(executor, caught_up, p.lockstep_timeout_s):
+            self.recorder_timeouts += 1
+            self._recorder_lost = True
+            self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s "
+                                      f"behind and silent for {p.lockstep_timeout_s} s: no longer waiting for it")
 
     def publish_clock(self) -> None:
         c = Clock()
@@ -219,13 +216,8 @@ class SimNode(Node):
             self.publish_truth()
             if samples:
                 self.publish_samples(samples)
-                deadline = time.monotonic() + self.params.value.lockstep_timeout_s
-                while not self._matched and rclpy.ok():
-                    left = deadline - time.monotonic()
-                    if left <= 0.0:
-                        self.lockstep_timeouts += 1
-                        break
-                    executor.spin_once(timeout_sec=left)
+                if _timed_out(executor, lambda: self._matched, self.params.value.lockstep_timeout_s):
+                    self.lockstep_timeouts += 1
             elif self.sim.mocap.next_release_s < self.sim.t_s + period:
                 # a capture waits for the driver's next poll (a 75 Hz server, a 100 Hz poll: one period in
                 # three has no release): step on; sleeping here cost a third of the lockstep's wall time
@@ -269,6 +261,17 @@ class SimNode(Node):
         set_stamp(stamp, self._epoch + s.t_s)
         self.pub_diag.publish(diagnostics(f"{self.get_name()}: simulator", self.params.value.rigid_body,
                                           DiagnosticStatus.OK, f"{self.params.value.mode}, t = {s.t_s:.2f} s", kv, stamp))
+
+
+def _timed_out(executor, done, timeout_s: float) -> bool:
+    """Spin ``executor`` until ``done()`` or shutdown; True if ``timeout_s`` of wall time passed first."""
+    deadline = time.monotonic() + timeout_s
+    while not done() and rclpy.ok():
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return True
+        executor.spin_once(timeout_sec=left)
+    return False
 
 
 def _spin(node: SimNode) -> None:
