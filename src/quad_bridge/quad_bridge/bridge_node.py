@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 
 from quad_common.config import ConfigError, param_names
 from quad_common.ros_node import COMMAND_QOS, LATCHED_QOS, NodeParams, diagnostics, run_node, stamp_to_s
+from quad_common.stalls import StallMeter
 
 from .bridge import Bridge, BridgeParams
 from .mavlink_link import Endpoint, KeyFileError, open_transport, read_key_file
@@ -59,6 +60,7 @@ class BridgeNode(Node):
         self._vehicle_last: dict | None = None
         self._vehicle_next = -math.inf
         self.create_service(Trigger, "~/kill", self._on_kill)
+        self.loop_health = StallMeter(0.005)                     # how late the tick ran, and why
         self.create_timer(0.005, self._tick)
         self.create_timer(1.0, self._diagnostics)
         self._last_sent = 0
@@ -84,6 +86,7 @@ class BridgeNode(Node):
             self.pub_pulses.publish(Float64MultiArray(data=list(self.bridge.last_pulses_us)))
 
     def _tick(self) -> None:
+        self.loop_health.tick()
         now = self._now()
         self.bridge.tick(now)
         self._publish_vehicle(now)
@@ -141,6 +144,7 @@ class BridgeNode(Node):
         kv.update({"timesync_answered": str(rtt.answered), "timesync_lost": str(rtt.lost),
                    "timesync_loss": "" if math.isnan(rtt.loss) else f"{rtt.loss:.3f}",
                    "link_latency_s": "" if b.link_latency_s is None else f"{b.link_latency_s:.4f}"})
+        kv.update(self.loop_health.as_diagnostics())
         for r, n in b.stage_errors.items():
             kv[f"stage_errors_{r}"] = str(n)
         for r, n in st.rejected.items():

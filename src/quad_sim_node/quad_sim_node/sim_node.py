@@ -40,6 +40,7 @@ from std_msgs.msg import Float64MultiArray
 
 from quad_common.config import ConfigError, param_names
 from quad_common.domain import NotIsolated, guard_simulation
+from quad_common.stalls import StallMeter
 from quad_common.ros_node import (MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
                                    set_stamp)
 
@@ -97,7 +98,9 @@ class SimNode(Node):
         # now, taken together with the wall clock that paces the simulation (stamps = capture times).
         self._wall0 = time.monotonic()
         self._epoch = 0.0 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
+        self.loop_health = None
         if not self.lockstep:
+            self.loop_health = StallMeter(0.002)                 # how late the real-time step ran, and why
             self.create_timer(0.002, self._realtime_step)
         self.get_logger().info(f"up: {p.mode}, publishing {base}/pose at {p.mocap.rate_hz} Hz, "
                                f"plant step {p.plant_dt_s * 1e3:.1f} ms, motors {p.motors.model}")
@@ -228,6 +231,7 @@ class SimNode(Node):
 
     # --- realtime ---------------------------------------------------------------------------
     def _realtime_step(self) -> None:
+        self.loop_health.tick()
         target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
         if self.stage is not None:
             esc = self.params.value.esc
@@ -249,6 +253,8 @@ class SimNode(Node):
               "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground),
               "lockstep_recorder_waits": str(self.recorder_waits),
               "lockstep_recorder_timeouts": str(self.recorder_timeouts)}
+        if self.loop_health is not None:
+            kv.update(self.loop_health.as_diagnostics())
         if self.stage is not None:
             g, c = self.stage, self.stage.counters
             kv.update({"stage_state": g.state, "stage_armed": str(g.armed), "stage_pulses_us": str(g.pulses_us),

@@ -43,6 +43,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    quiet_publisher, quiet_subscription, run_node, set_stamp, stamp_to_s)
+from quad_common.stalls import StallMeter
 from quad_common.stamps import stamp_to_ns
 
 from . import input_log
@@ -106,6 +107,7 @@ class ControllerNode(Node):
                                 self._trigger(name, fn))
         self.create_service(Trigger, "emergency_stop", self._on_estop)
         self.create_service(Trigger, "~/preflight", self._on_preflight)
+        self.loop_health = StallMeter(p.watchdog_period_s)        # how late the watchdog ran, and why
         self.create_timer(p.watchdog_period_s, self._on_watchdog)
         self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
         self._publish_state()
@@ -277,6 +279,7 @@ class ControllerNode(Node):
             self._finish(cmd)
 
     def _on_watchdog(self) -> None:
+        self.loop_health.tick()
         rx, now = self._rx_ns(), self._now_ns()
         sup = self.core.supervisor
         n = len(sup.transitions)
@@ -367,7 +370,7 @@ class ControllerNode(Node):
               "poses": str(c.input.counters.poses), "accepted": str(c.input.counters.accepted),
               "commands": str(c.commands), "saturated": str(c.saturated),
               "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs),
-              "rejected_vehicle_state": str(self._rejected_vehicle_states)}
+              "rejected_vehicle_state": str(self._rejected_vehicle_states), **self.loop_health.as_diagnostics()}
         if c.compensated is not None:
             pr = c.compensated.predictor
             kv.update(predictor_link_latency_s=f"{pr.link_latency_s:.4f}",
