@@ -27,7 +27,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
+from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, quiet_subscription, set_stamp, stamp_to_s
 
 from .mission import Action, Mission
 
@@ -37,9 +37,16 @@ SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
 def _spin_once(node, timeout_sec: float) -> None:
     """spin_once, with Ctrl-C always surfacing as KeyboardInterrupt: rclpy's SIGINT handler shuts the
     context down, and a spin in progress then raises ExternalShutdownException or RCLError
-    ("context is not valid") before Python's KeyboardInterrupt arrives."""
+    ("context is not valid") before Python's KeyboardInterrupt arrives.
+
+    A node with an ``executor_`` of its own (MissionNode) spins that one: ``rclpy.spin_once`` adds the
+    node to the global executor and removes it again at every call (a wake-up of its own each time)."""
     try:
-        rclpy.spin_once(node, timeout_sec=timeout_sec)
+        ex = getattr(node, "executor_", None)
+        if ex is not None:
+            ex.spin_once(timeout_sec=timeout_sec)
+        else:
+            rclpy.spin_once(node, timeout_sec=timeout_sec)
     except ExternalShutdownException:
         raise KeyboardInterrupt from None
     except Exception:
@@ -185,13 +192,16 @@ class MissionNode(Node):
         self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
-        self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50)
-        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS)
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
-        self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
-        self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
+        # The 75 Hz telemetry without QoS-event handlers (two waitables each in every wake-up's wait set;
+        # the publishers' side still warns): this client wakes ~500 times per simulated second.
+        quiet = {"event_callbacks": quiet_subscription()}
+        self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **quiet)
+        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS, **quiet)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50, **quiet)
+        self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50, **quiet)
+        self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50, **quiet)
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, **quiet)
         self.expect_vehicle = expect_vehicle
         self.preflight_cli = self.create_client(Trigger, f"/{controller_node}/preflight")
         self._preflight = (False, False)          # (arming would pass, take-off would pass)
@@ -199,6 +209,17 @@ class MissionNode(Node):
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor_ = SingleThreadedExecutor()       # its own: see _spin_once
+        self.executor_.add_node(self)
+
+    def destroy_node(self):
+        # release the executor's hold first (sim_node._spin: a node still in a wait set)
+        if self.executor_ is not None:
+            self.executor_.remove_node(self)
+            self.executor_.shutdown(timeout_sec=1.0)
+            self.executor_ = None
+        return super().destroy_node()
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

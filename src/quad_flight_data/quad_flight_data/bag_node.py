@@ -13,6 +13,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -78,7 +79,27 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording into {self.rec.path} ({p.storage}), topics: {p.topics}")
 
     def _on_message(self, topic: str, data) -> None:
-        self.rec.on_message(topic, self.get_clock().now().nanoseconds, data)
+        """One message from the executor, then the rest of that topic's backlog taken here: the executor
+        rebuilds its wait set (~100-300 us of Python) for every message it hands out, and a recorder
+        behind by a few periods holds several per topic (docs/benchmarks.md, "Where the lockstep
+        mission's time goes"). Not /clock (below). Same order per topic, same log time (this node's clock when taken)."""
+        now_ns = self.get_clock().now().nanoseconds
+        self._write(topic, now_ns, data)
+        sub = self._subs.get(topic)
+        if sub is None or topic == "/clock":
+            return      # /clock one at a time: ~/progress must not run ahead of the other topics' backlog
+        while True:
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+            except InvalidHandle:        # destroyed under us (shutdown)
+                return
+            if got is None:
+                return
+            self._write(topic, now_ns, got[0])
+
+    def _write(self, topic: str, now_ns: int, data) -> None:
+        self.rec.on_message(topic, now_ns, data)
         if topic == "/clock" and self.pub_progress is not None:
             # Progress is the newest /clock written (its content, not this node's clock, which its own
             # /clock subscription may have moved on before the backlog of the other topics was taken).
