@@ -127,7 +127,8 @@ def test_the_recorder_writes_what_the_graph_reports(tmp_path):
     from quad_flight_data.recorder import OfferedQos, Recorder, RecorderParams
     p = RecorderParams(bag_path=str(tmp_path / "r"), storage="mcap", compression="none", topics="all",
                        exclude_regex="", discovery_period_s=0.5, split_max_duration_s=0.0, split_max_bytes=0,
-                       flush_period_s=0.2, fsync=False, queue_depth=100, progress_period_s=0.01)
+                       flush_period_s=0.2, fsync=False, queue_depth=100, progress_period_s=0.01,
+                       take_period_s=0.0)
     rec = Recorder(p)
     assert rec.add_topic("/a", STRING, [OfferedQos(True, True, deadline_ns=1_500_000_000),
                                         OfferedQos(False, True, "keep_last", 7, liveliness="manual_by_topic")]) \

@@ -13,6 +13,8 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.callback_groups import CallbackGroup
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -59,6 +61,20 @@ def clock_cdr_ns(data: bytes) -> int | None:
     return sec * 1_000_000_000 + nsec
 
 
+class _NeverExecuted(CallbackGroup):
+    """A callback group the executor never runs: its subscriptions stay out of every wait set and are
+    taken by RecorderNode._take_all instead."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 class RecorderNode(Node):
     def __init__(self):
         super().__init__("quad_recorder")
@@ -70,6 +86,13 @@ class RecorderNode(Node):
         self.create_timer(p.discovery_period_s, self._discover)
         self.create_timer(max(0.01, min(0.1, p.flush_period_s or 0.1)), self.rec.poll)
         self.create_timer(1.0, self._diagnostics)
+        # take_period_s: the recorded subscriptions but /clock stay out of the executor's wait set (a group
+        # that never runs) and are taken in one pass at each /clock and on a wall-clock timer (a flight
+        # without /clock, the realtime one): the executor's wait-set rebuild per message
+        # was most of the recorder's CPU at ~1000 messages per simulated second (docs/benchmarks.md).
+        self._passive = _NeverExecuted() if p.take_period_s > 0.0 else None
+        if self._passive is not None:
+            self.create_timer(p.take_period_s, self._take_all, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         # How far the bag has got, for a lockstep simulator (lockstep_recorder_max_lag_s) to wait on: a
         # recorder behind by more than a reliable publisher's KEEP_LAST depth loses messages.
         self.pub_progress = (self.create_publisher(Clock, "~/progress", 10, event_callbacks=quiet_publisher())
@@ -78,6 +101,23 @@ class RecorderNode(Node):
         self._discover()
         self.get_logger().info(f"recording into {self.rec.path} ({p.storage}), topics: {p.topics}")
 
+    def _take_all(self) -> None:
+        """take_period_s: every recorded topic's queue, /clock first (the ~/progress it moves then trails
+        what the other topics' queues held), all with one log time (this node's clock now). Run at each
+        /clock message (lockstep) and every take_period_s of wall time (a flight without /clock)."""
+        now_ns = self.get_clock().now().nanoseconds
+        for topic in sorted(self._subs, key=lambda t: t != "/clock"):
+            sub = self._subs[topic]
+            while True:
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, True)
+                except InvalidHandle:    # destroyed under us (shutdown)
+                    break
+                if got is None:
+                    break
+                self._write(topic, now_ns, got[0])
+
     def _on_message(self, topic: str, data) -> None:
         """One message from the executor, then the rest of that topic's backlog taken here: the executor
         rebuilds its wait set (~100-300 us of Python) for every message it hands out, and a recorder
@@ -85,6 +125,9 @@ class RecorderNode(Node):
         mission's time goes"). Not /clock (below). Same order per topic, same log time (this node's clock when taken)."""
         now_ns = self.get_clock().now().nanoseconds
         self._write(topic, now_ns, data)
+        if self._passive is not None and topic == "/clock":
+            self._take_all()             # lockstep: one pass per simulated step, not a wake-up per message
+            return
         sub = self._subs.get(topic)
         if sub is None or topic == "/clock":
             return      # /clock one at a time: ~/progress must not run ahead of the other topics' backlog
@@ -134,6 +177,7 @@ class RecorderNode(Node):
             self._subs[topic] = self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data),
                 _qos(*sub_qos, self.rec.params.queue_depth), raw=True,
+                callback_group=self._passive if topic != "/clock" else None,   # /clock wakes the executor
                 event_callbacks=quiet_subscription())     # QoS chosen from the offers: nothing to warn of; ~40 fewer waitables per wake-up
             self.get_logger().info(f"recording {topic} ({types[0]}, {'reliable' if sub_qos[0] else 'best effort'}"
                                    f"{', transient local' if sub_qos[1] else ''})")
@@ -153,6 +197,11 @@ class RecorderNode(Node):
                                           self.get_clock().now().to_msg()))
 
     def close(self) -> None:
+        if self._passive is not None:
+            try:
+                self._take_all()         # what the queues still hold
+            except Exception as e:       # the context may be gone already: what was taken is kept
+                print(f"[quad_recorder] last take failed: {e}", file=sys.stderr)
         path = self.rec.close()
         # the context is already shut down here: rosout is gone, stderr is not
         print(f"[quad_recorder] closed {path}: {sum(self.rec.counts().values())} messages", file=sys.stderr)

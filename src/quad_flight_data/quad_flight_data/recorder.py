@@ -34,6 +34,9 @@ class RecorderParams(Validated):
     progress_period_s: float = param("publish ~/progress (rosgraph_msgs/Clock: the log time of the newest message "
                                      "written) this often in log time, for a lockstep sim to wait on (0: never)",
                                      "s", lo=0.0, hi=10.0)
+    take_period_s: float = param("take every recorded topic's queue in one pass at each /clock message and "
+                                 "at least this often (wall time): no executor wake-up per message; 0: one "
+                                 "executor callback per message", "s", lo=0.0, hi=1.0)
 
     def _validate(self) -> None:
         if not self.bag_path.strip():
