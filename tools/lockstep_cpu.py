@@ -4,6 +4,7 @@
 load's; the CPU each process spends per simulated second is what a change moves.
 
     tools/lockstep_cpu.py OUT [quadfly fly args...]      -> prints one JSON line, writes OUT/cpu.json
+    QUADFLY=/other/checkout/quadfly tools/lockstep_cpu.py OUT   (the same for another commit: A B A B)
 
 Polls /proc every 0.1 s for the descendants of the quadfly process (utime + stime); the quadfly
 process itself (the mission client) is read at the last poll while the sim still ran (its plotting
@@ -45,7 +46,8 @@ def name_of(cmd):
 def main():
     out = Path(sys.argv[1])
     root = Path(__file__).resolve().parent.parent
-    p = subprocess.Popen([str(root / "quadfly"), "fly", "--out", str(out), "--quiet", *sys.argv[2:]],
+    quadfly = os.environ.get("QUADFLY", str(root / "quadfly"))   # another checkout's, for A/B runs
+    p = subprocess.Popen([quadfly, "fly", "--out", str(out), "--quiet", *sys.argv[2:]],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cpu, flying = {}, {}
     while p.poll() is None:
