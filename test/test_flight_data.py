@@ -395,3 +395,18 @@ def test_the_recorders_progress_reads_the_clock_from_its_cdr_bytes():
     big = b"\x00\x00" + raw[2:4] + raw[4:8][::-1] + raw[8:12][::-1]
     assert clock_cdr_ns(big) == 12_345_678_901
     assert clock_cdr_ns(b"\x00\x01\x00\x00") is None and clock_cdr_ns(b"\x00\x07" + raw[2:]) is None
+
+
+def test_the_recorders_take_period_is_checked_at_construction(tmp_path):
+    """take_period_s (one pass over every recorded queue per /clock and at least this often): a negative
+    or an absurd period fails loudly with the field and the value; 0 keeps one callback per message."""
+    from quad_common.config import ConfigError
+    from quad_flight_data.recorder import RecorderParams
+    base = dict(bag_path=str(tmp_path / "r"), storage="mcap", compression="none", topics="all",
+                exclude_regex="", discovery_period_s=0.5, split_max_duration_s=0.0, split_max_bytes=0,
+                flush_period_s=0.2, fsync=False, queue_depth=100, progress_period_s=0.01)
+    assert RecorderParams(**base, take_period_s=0.0).take_period_s == 0.0
+    assert RecorderParams(**base, take_period_s=0.02).take_period_s == 0.02
+    for bad in (-0.01, 5.0):
+        with pytest.raises(ConfigError, match=f"take_period_s.*{bad}"):
+            RecorderParams(**base, take_period_s=bad)
