@@ -19,6 +19,8 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -170,6 +172,20 @@ class LatencyProbe(Node):
         return list(self.latencies_s)
 
 
+class _NeverExecuted(CallbackGroup):
+    """A callback group the executor never runs: its subscriptions stay out of every wait set and are
+    taken by their owner (MissionNode.take_telemetry)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
                  controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
@@ -193,13 +209,21 @@ class MissionNode(Node):
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         # The 75 Hz telemetry without QoS-event handlers (two waitables each in every wake-up's wait set;
-        # the publishers' side still warns): this client wakes ~500 times per simulated second.
+        # the publishers' side still warns). What is only recorded (mocap, commands, reference, motors:
+        # 300 messages per simulated second) stays out of the executor's wait set and is taken in one
+        # pass per wake-up of fly()'s loop (take_telemetry): an executor wake-up per message was most of
+        # this client's CPU (docs/benchmarks.md, "Where the lockstep mission's time goes").
         quiet = {"event_callbacks": quiet_subscription()}
+        passive = {"event_callbacks": quiet_subscription(), "callback_group": _NeverExecuted()}
         self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **quiet)
-        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS, **quiet)
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50, **quiet)
-        self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50, **quiet)
-        self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50, **quiet)
+        self._telemetry = [
+            (self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS,
+                                      **passive), self._on_mocap),
+            (self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50, **passive), self._on_cmd),
+            (self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50, **passive),
+             self._on_ref),
+            (self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50, **passive),
+             self._on_motors)]
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, **quiet)
         self.expect_vehicle = expect_vehicle
@@ -225,6 +249,19 @@ class MissionNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # --- recording ----------------------------------------------------------------------------
+    def take_telemetry(self) -> None:
+        """Every message the passive subscriptions hold, each topic in order (see __init__)."""
+        for sub, cb in self._telemetry:
+            while True:
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, False)
+                except InvalidHandle:
+                    break
+                if got is None:
+                    break
+                cb(got[0])
+
     def _on_state(self, m: String) -> None:
         self.state = m.data
         self.rec["state"].append((self.now_s(), m.data))
@@ -286,6 +323,7 @@ class MissionNode(Node):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             _spin_once(self, timeout_sec=0.1)
+            self.take_telemetry()
             # the setpoint topics too: a command_pose published before discovery matched it is lost (seen
             # with two flights and another suite on 2 cores: a waypoint never flown)
             if (self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values())
@@ -349,6 +387,7 @@ class MissionNode(Node):
                 self.mission.failed = f"mission not finished within {wall_timeout_s} s of wall time"
                 break
             _spin_once(self, timeout_sec=0.01)
+            self.take_telemetry()
             now = self.now_s()
             if now < next_t or self.truth is None:
                 continue
@@ -367,6 +406,7 @@ class MissionNode(Node):
         end = time.monotonic() + 2.0
         while self.pending and time.monotonic() < end:
             _spin_once(self, timeout_sec=0.05)
+        self.take_telemetry()
 
 
 
