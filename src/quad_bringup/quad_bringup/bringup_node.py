@@ -209,14 +209,16 @@ class MissionNode(Node):
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         # The 75 Hz telemetry without QoS-event handlers (two waitables each in every wake-up's wait set;
-        # the publishers' side still warns). What is only recorded (mocap, commands, reference, motors:
-        # 300 messages per simulated second) stays out of the executor's wait set and is taken in one
-        # pass per wake-up of fly()'s loop (take_telemetry): an executor wake-up per message was most of
-        # this client's CPU (docs/benchmarks.md, "Where the lockstep mission's time goes").
+        # the publishers' side still warns). Ground truth, mocap, commands, reference, motors (375
+        # messages per simulated second) stay out of the executor's wait set and are taken in one pass per
+        # wake-up of fly()'s loop (take_telemetry; it wakes at least at every /clock): an executor
+        # wake-up per message was most of this client's CPU, and with one callback per spin_once the
+        # odometry alone fell behind its publisher's KEEP_LAST 10 on a loaded host (gaps of 0.15 s seen)
+        # (docs/benchmarks.md, "Where the lockstep mission's time goes").
         quiet = {"event_callbacks": quiet_subscription()}
         passive = {"event_callbacks": quiet_subscription(), "callback_group": _NeverExecuted()}
-        self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **quiet)
         self._telemetry = [
+            (self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **passive), self._on_odom),
             (self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS,
                                       **passive), self._on_mocap),
             (self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50, **passive), self._on_cmd),
