@@ -19,6 +19,8 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -27,7 +29,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
+from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, quiet_subscription, set_stamp, stamp_to_s
 
 from .mission import Action, Mission
 
@@ -37,9 +39,16 @@ SERVICES = ("arm", "disarm", "takeoff", "land", "emergency_stop")
 def _spin_once(node, timeout_sec: float) -> None:
     """spin_once, with Ctrl-C always surfacing as KeyboardInterrupt: rclpy's SIGINT handler shuts the
     context down, and a spin in progress then raises ExternalShutdownException or RCLError
-    ("context is not valid") before Python's KeyboardInterrupt arrives."""
+    ("context is not valid") before Python's KeyboardInterrupt arrives.
+
+    A node with an ``executor_`` of its own (MissionNode) spins that one: ``rclpy.spin_once`` adds the
+    node to the global executor and removes it again at every call (a wake-up of its own each time)."""
     try:
-        rclpy.spin_once(node, timeout_sec=timeout_sec)
+        ex = getattr(node, "executor_", None)
+        if ex is not None:
+            ex.spin_once(timeout_sec=timeout_sec)
+        else:
+            rclpy.spin_once(node, timeout_sec=timeout_sec)
     except ExternalShutdownException:
         raise KeyboardInterrupt from None
     except Exception:
@@ -163,6 +172,20 @@ class LatencyProbe(Node):
         return list(self.latencies_s)
 
 
+class _NeverExecuted(CallbackGroup):
+    """A callback group the executor never runs: its subscriptions stay out of every wait set and are
+    taken by their owner (MissionNode.take_telemetry)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 class MissionNode(Node):
     def __init__(self, mission: Mission, rigid_body: str, sim_node: str = "quad_sim",
                  controller_node: str = "sosm_controller", use_sim_time: bool = True, expect_vehicle: bool = False):
@@ -185,13 +208,26 @@ class MissionNode(Node):
         self.last_command_t = -math.inf     # stamp of the newest command: the pose the controller used
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
-        self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50)
-        self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS)
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
-        self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50)
-        self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50)
+        # The 75 Hz telemetry without QoS-event handlers (two waitables each in every wake-up's wait set;
+        # the publishers' side still warns). Ground truth, mocap, commands, reference, motors (375
+        # messages per simulated second) stay out of the executor's wait set and are taken in one pass per
+        # wake-up of fly()'s loop (take_telemetry; it wakes at least at every /clock): an executor
+        # wake-up per message was most of this client's CPU, and with one callback per spin_once the
+        # odometry alone fell behind its publisher's KEEP_LAST 10 on a loaded host (gaps of 0.15 s seen)
+        # (docs/benchmarks.md, "Where the lockstep mission's time goes").
+        quiet = {"event_callbacks": quiet_subscription()}
+        passive = {"event_callbacks": quiet_subscription(), "callback_group": _NeverExecuted()}
+        self._telemetry = [
+            (self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **passive), self._on_odom),
+            (self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS,
+                                      **passive), self._on_mocap),
+            (self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50, **passive), self._on_cmd),
+            (self.create_subscription(PoseStamped, f"/{controller_node}/reference", self._on_ref, 50, **passive),
+             self._on_ref),
+            (self.create_subscription(JointState, f"/{sim_node}/motors", self._on_motors, 50, **passive),
+             self._on_motors)]
         self.create_subscription(String, f"/{controller_node}/transitions", self._on_transition, latched_qos(50))
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, **quiet)
         self.expect_vehicle = expect_vehicle
         self.preflight_cli = self.create_client(Trigger, f"/{controller_node}/preflight")
         self._preflight = (False, False)          # (arming would pass, take-off would pass)
@@ -199,11 +235,35 @@ class MissionNode(Node):
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
+        from rclpy.executors import SingleThreadedExecutor
+        self.executor_ = SingleThreadedExecutor()       # its own: see _spin_once
+        self.executor_.add_node(self)
+
+    def destroy_node(self):
+        # release the executor's hold first (sim_node._spin: a node still in a wait set)
+        if self.executor_ is not None:
+            self.executor_.remove_node(self)
+            self.executor_.shutdown(timeout_sec=1.0)
+            self.executor_ = None
+        return super().destroy_node()
 
     def now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     # --- recording ----------------------------------------------------------------------------
+    def take_telemetry(self) -> None:
+        """Every message the passive subscriptions hold, each topic in order (see __init__)."""
+        for sub, cb in self._telemetry:
+            while True:
+                try:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, False)
+                except InvalidHandle:
+                    break
+                if got is None:
+                    break
+                cb(got[0])
+
     def _on_state(self, m: String) -> None:
         self.state = m.data
         self.rec["state"].append((self.now_s(), m.data))
@@ -265,6 +325,7 @@ class MissionNode(Node):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             _spin_once(self, timeout_sec=0.1)
+            self.take_telemetry()
             # the setpoint topics too: a command_pose published before discovery matched it is lost (seen
             # with two flights and another suite on 2 cores: a waypoint never flown)
             if (self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values())
@@ -328,6 +389,7 @@ class MissionNode(Node):
                 self.mission.failed = f"mission not finished within {wall_timeout_s} s of wall time"
                 break
             _spin_once(self, timeout_sec=0.01)
+            self.take_telemetry()
             now = self.now_s()
             if now < next_t or self.truth is None:
                 continue
@@ -346,6 +408,7 @@ class MissionNode(Node):
         end = time.monotonic() + 2.0
         while self.pending and time.monotonic() < end:
             _spin_once(self, timeout_sec=0.05)
+        self.take_telemetry()
 
 
 
