@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -41,6 +43,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from quad_common.hot_path import HotPath
 from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    quiet_publisher, quiet_subscription, run_node, set_stamp, stamp_to_s)
 from quad_common.stamps import stamp_to_ns
@@ -51,6 +54,12 @@ from .mocap_input import PoseIn, TwistIn
 from .request_log import Request
 from .safety import ARM_CHECKS, VehicleState
 
+# GIL hand-off [s] (sys.setswitchinterval): how long the hot-path thread, woken by a pose, may wait for
+# the GIL while the main thread runs Python (its executor rebuilding a wait set, a service). CPython's
+# default is 5 ms; measured in docs/benchmarks.md ("Where the node path's time goes"). The environment
+# variable QUAD_SOSM_SWITCH_INTERVAL_S overrides it (for that measurement only).
+SWITCH_INTERVAL_S = 0.0005
+
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source",
              "safety.require_vehicle_link", "safety.require_preflight")     # a running real flight's interlock is not switched off
@@ -59,7 +68,11 @@ READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("sosm_controller")
-        self.params = NodeParams(self, ControllerParams, READ_ONLY, on_change=self._on_params)
+        # One lock for the core and this node's state: the hot-path thread (pose, twist -> command) and the
+        # main executor's callbacks (watchdog, services, setpoints, vehicle_state, parameters, diagnostics).
+        # Reentrant: a parameter change arrives inside rclpy's parameter service, itself under the lock.
+        self._lock = threading.RLock()
+        self.params = NodeParams(self, ControllerParams, READ_ONLY, on_change=self._locked(self._on_params))
         p = self.params.value
         self.core = FlightCore(p)
         self._n_transitions = 0
@@ -73,14 +86,19 @@ class ControllerNode(Node):
         # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
         # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
-        self._sub_pose = self.create_subscription(PoseStamped, f"{base}/pose", self._on_pose, MOCAP_QOS)
+        # The mocap inputs on their own thread and wait set (quad_common.hot_path): the main executor never
+        # waits on them, so a pose does not pay its wait-set rebuild (~130 us) before the command goes out.
+        # Pose first, then twist, at each wake-up: the twist of the pose's sample, arriving ~50 us behind it
+        # while the pose is handled, is taken in the same wake-up (the command waits for the pair).
+        self.hot = HotPath(self, self._lock, "mocap_hot_path")
+        self._sub_pose = self.hot.subscribe(PoseStamped, f"{base}/pose", MOCAP_QOS, self._poses)
         self._sub_twist = None
         if p.input.velocity_source in ("twist", "auto"):
-            self._sub_twist = self.create_subscription(TwistStamped, f"{base}/twist", self._on_twist, MOCAP_QOS)
+            self._sub_twist = self.hot.subscribe(TwistStamped, f"{base}/twist", MOCAP_QOS, self._twists)
         for t, name, cb, qos in ((PoseStamped, "command_pose", self._on_command_pose, 10),
                                  (MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10),
                                  (String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)):
-            self.create_subscription(t, name, cb, qos, event_callbacks=quiet_subscription())
+            self.create_subscription(t, name, self._locked(cb), qos, event_callbacks=quiet_subscription())
         self._rejected_vehicle_states = 0
         self.pub_cmd = self.create_publisher(WrenchStamped, "command_wrench", COMMAND_PUB_QOS)
         # Off the loop's path: no QoS-event handlers to add to every wait set (quiet_publisher); the
@@ -103,16 +121,30 @@ class ControllerNode(Node):
                          ("land", self.core.land), ("start_trajectory", self.core.start_builtin),
                          ("preflight_passed", self.core.acknowledge_preflight)):
             self.create_service(Trigger, f"~/{name}" if name in ("start_trajectory", "preflight_passed") else name,
-                                self._trigger(name, fn))
-        self.create_service(Trigger, "emergency_stop", self._on_estop)
-        self.create_service(Trigger, "~/preflight", self._on_preflight)
-        self.create_timer(p.watchdog_period_s, self._on_watchdog)
-        self.create_timer(p.diagnostics_period_s, self._publish_diagnostics)
+                                self._locked(self._trigger(name, fn)))
+        self.create_service(Trigger, "emergency_stop", self._locked(self._on_estop))
+        self.create_service(Trigger, "~/preflight", self._locked(self._on_preflight))
+        self.create_timer(p.watchdog_period_s, self._locked(self._on_watchdog))
+        self.create_timer(p.diagnostics_period_s, self._locked(self._publish_diagnostics))
         self._publish_state()
+        self.hot.start()
         self.get_logger().info(f"up: {base}/pose -> command_wrench, state {self.core.state.value}, "
                                f"K_d {p.gains.kd_diag}, alpha {p.gains.alpha}")
 
+    def destroy_node(self) -> None:
+        self.hot.stop()      # the thread ends before the subscriptions it holds go (no hang: it is woken)
+        super().destroy_node()
+
     # --- helpers ----------------------------------------------------------------------------
+    def _locked(self, fn):
+        """``fn`` run under the node's lock (the main executor's side of the hot path)."""
+        lock = self._lock
+
+        def run(*a):
+            with lock:
+                return fn(*a)
+        return run
+
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
@@ -132,18 +164,6 @@ class ControllerNode(Node):
         recv = info.get("received_timestamp") if info else None
         waited = max(0, time.time_ns() - recv) if recv else 0
         return time.monotonic_ns() - waited, now - waited
-
-    @staticmethod
-    def _queued(sub, first=None) -> list:
-        """The message in hand (if any) and what the subscription's queue already holds behind it (a burst,
-        or the backlog of a process starved of CPU), oldest first, as (msg, info): newest wins.
-        ``take_message`` is what rclpy's executor itself calls to take a message (executors.py,
-        _take_subscription); a message taken here leaves the executor nothing to take, and no callback."""
-        out = [] if first is None else [first]
-        with sub.handle:
-            while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                out.append(m)
-        return out
 
     def _rx(self) -> float:
         return self._rx_ns() * 1e-9
@@ -166,7 +186,7 @@ class ControllerNode(Node):
             self.input_log.count, rx_ns).to_json()))
 
     def _on_params(self, p: ControllerParams) -> None:
-        self.core.set_params(p)          # atomic between two steps: callbacks are serialised
+        self.core.set_params(p)          # atomic between two steps: under the node's lock (_locked)
         self.get_logger().info("parameters updated")
 
     def _after(self) -> None:
@@ -238,17 +258,6 @@ class ControllerNode(Node):
             self.pub_ref.publish(r)
 
     # --- callbacks --------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped, info) -> None:
-        self._poses(self._queued(self._sub_pose, (msg, info)))
-        if self._sub_twist is not None:
-            # vrpn_mocap sends a sample's twist right behind its pose, and the command waits for the pair:
-            # taken now, not after the executor's next wake-up (~0.2 ms of Python for its wait set).
-            self._twists(self._queued(self._sub_twist))
-
-    def _on_twist(self, msg: TwistStamped, info) -> None:
-        self._twists(self._queued(self._sub_twist, (msg, info)))
-        self._poses(self._queued(self._sub_pose))
-
     def _poses(self, batch: list) -> None:
         for k, (m, inf) in enumerate(batch):
             t_in = time.perf_counter()
@@ -277,6 +286,8 @@ class ControllerNode(Node):
             self._finish(cmd)
 
     def _on_watchdog(self) -> None:
+        if self.hot.error is not None:      # the mocap path is dead: end the node loudly (not a silent failsafe)
+            raise RuntimeError(f"mocap hot path failed: {self.hot.error!r}")
         rx, now = self._rx_ns(), self._now_ns()
         sup = self.core.supervisor
         n = len(sup.transitions)
@@ -394,6 +405,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
+    sys.setswitchinterval(float(os.environ.get("QUAD_SOSM_SWITCH_INTERVAL_S", SWITCH_INTERVAL_S)))
     return run_node(ControllerNode, "sosm_controller", args, params_cls=ControllerParams)
 
 
