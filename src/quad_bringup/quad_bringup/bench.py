@@ -206,9 +206,12 @@ def print_sim(res: dict) -> None:
             f"{k} {v:.3g}" for k, v in res["batched_vehicle_steps_per_s_by_law_n1000"].items()))
 
 
-def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
+def bench_ros(samples: int = 1500, fly_mission: bool = True, probe_kind: str = "both") -> dict:
     """Pose-to-command latency through a running controller node (over DDS on this host), and the
-    speed of the lockstep mission (`quadfly fly`)."""
+    speed of the lockstep mission (`quadfly fly`). ``probe_kind``: "lean" (keys latency_*), "executor"
+    (executor_probe_latency_*) or "both", one after the other against the same controller."""
+    if probe_kind not in ("lean", "executor", "both"):
+        raise ValueError(f"bench ros: probe_kind = {probe_kind!r}: expected lean, executor or both")
     import os
     import tempfile
 
@@ -230,15 +233,25 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True) -> dict:
         group.start(NodeSpec("sosm_controller", "sosm_controller",
                              [d / "controller_flight_75hz.yaml", d / "controller_sim.yaml"]))
         ros_init()
-        probe = LatencyProbe("quad", 75.0)
         try:
-            lat = np.array(probe.measure(samples)) * 1e3
+            # The lean probe (its own receive thread: the controller's figure, latency_*), then the probe
+            # of the rows before 2026-12-22 (its executor's wake-up included, executor_probe_latency_*),
+            # against the same controller process.
+            for lean, key in ((True, ""), (False, "executor_probe_")):
+                if probe_kind not in ("both", "lean" if lean else "executor"):
+                    continue
+                probe = LatencyProbe("quad", 75.0, lean=lean)
+                try:
+                    lat = np.array(probe.measure(samples)) * 1e3
+                finally:
+                    probe.destroy_node()
+                res.update({f"{key}latency_samples": int(len(lat)),
+                            f"{key}latency_p50_ms": float(np.percentile(lat, 50)),
+                            f"{key}latency_p99_ms": float(np.percentile(lat, 99)),
+                            f"{key}latency_max_ms": float(lat.max())})
         finally:
-            probe.destroy_node()
             ros_shutdown()
             group.stop_all()
-        res.update(latency_samples=int(len(lat)), latency_p50_ms=float(np.percentile(lat, 50)),
-                   latency_p99_ms=float(np.percentile(lat, 99)), latency_max_ms=float(lat.max()))
         if fly_mission:
             for record, key in ((False, ""), (True, "recorded_")):
                 s = fly.fly(Path(tmp) / f"fly{key}", [d / "paper_vehicle.yaml", d / "sim_flight.yaml"],
@@ -254,8 +267,11 @@ def print_ros(res: dict) -> None:
     print(f"  load average (1 min) at the start: {res['load_average_1min']:.2f} (a shared host: compare runs back to back)")
     print(f"  one wake-up of the default executor in sosm_controller: {res['controller_wake_us']:.0f} us "
           f"({res['controller_waitables']} QoS-event waitables; without them {res['controller_wake_no_waitables_us']:.0f} us)")
-    print(f"  pose -> command_wrench through sosm_controller, 75 Hz, {res['latency_samples']} samples: "
-          f"p50 {res['latency_p50_ms']:.2f} ms, p99 {res['latency_p99_ms']:.2f} ms, max {res['latency_max_ms']:.2f} ms")
+    for key, what in (("", "lean probe"), ("executor_probe_", "probe through its executor")):
+        if f"{key}latency_samples" in res:
+            print(f"  pose -> command_wrench through sosm_controller, 75 Hz, {what}, {res[key + 'latency_samples']} "
+                  f"samples: p50 {res[key + 'latency_p50_ms']:.2f} ms, p99 {res[key + 'latency_p99_ms']:.2f} ms, "
+                  f"max {res[key + 'latency_max_ms']:.2f} ms")
     for key, what in (("", "lockstep mission"), ("recorded_", "lockstep mission, recorded (quad_recorder)")):
         if f"{key}lockstep_sim_s_per_wall_s" in res:
             print(f"  {what} ({res[key + 'mission_result']}): {res[key + 'mission_sim_s']:.1f} s simulated in "

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-
+import threading
 import time
 
 import rclpy
@@ -27,6 +27,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
+from quad_common.hot_path import HotPath
 from quad_common.ros_node import LATCHED_QOS, MOCAP_QOS, latched_qos, set_stamp, stamp_to_s
 
 from .mission import Action, Mission
@@ -111,20 +112,38 @@ def controller_wake_us(params_files, wakes: int = 1000, reps: int = 7) -> dict:
 
 class LatencyProbe(Node):
     """Publishes pose+twist at ``rate_hz`` (wall clock) like vrpn_mocap and times each command_wrench
-    that carries the stamp of one of them: latency = receipt - publication, on this process's clock."""
+    that carries the stamp of one of them: latency = receipt - publication, on this process's clock.
 
-    def __init__(self, rigid_body: str, rate_hz: float):
+    ``lean`` (the default): the commands are taken by a hot-path thread of their own (quad_common.hot_path,
+    as the controller takes its poses), so that the figure is the controller's and the two DDS hops, not
+    this probe's executor wake-up (~0.1 ms of Python for its wait set). ``lean=False``: the command goes
+    through this node's executor, as every probe before 2026-12-22 measured it."""
+
+    def __init__(self, rigid_body: str, rate_hz: float, lean: bool = True):
         super().__init__("quadfly_latency_probe")
         base = f"/vrpn_mocap/{rigid_body}"
+        self._lock = threading.Lock()      # self.sent: written by the timer, read by the hot path
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
         self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
+        self.hot = None
+        if lean:
+            self.hot = HotPath(self, self._lock, "probe_hot_path")
+            self.hot.subscribe(WrenchStamped, "command_wrench", 50, self._on_cmds)
+        else:
+            self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
         self.clients_ = {n: self.create_client(Trigger, n) for n in ("arm", "takeoff")}
         self.sent: dict[tuple[int, int], float] = {}
         self.latencies_s: list[float] = []
         self.state = "UNKNOWN"
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         self.create_timer(1.0 / rate_hz, self._publish)
+        if self.hot is not None:
+            self.hot.start()
+
+    def destroy_node(self) -> None:
+        if self.hot is not None:
+            self.hot.stop()
+        super().destroy_node()
 
     def _on_state(self, m: String) -> None:
         self.state = m.data
@@ -136,14 +155,25 @@ class LatencyProbe(Node):
         p.pose.orientation.w = 1.0
         t = TwistStamped()
         t.header = p.header
-        self.sent[(stamp.sec, stamp.nanosec)] = time.perf_counter()
+        with self._lock:
+            self.sent[(stamp.sec, stamp.nanosec)] = time.perf_counter()
         self.pub_pose.publish(p)
         self.pub_twist.publish(t)
 
-    def _on_cmd(self, m: WrenchStamped) -> None:
-        t0 = self.sent.pop((m.header.stamp.sec, m.header.stamp.nanosec), None)
+    def _on_cmd(self, m: WrenchStamped, t_rx: float | None = None) -> None:
+        t_rx = time.perf_counter() if t_rx is None else t_rx
+        with self._lock:
+            t0 = self.sent.pop((m.header.stamp.sec, m.header.stamp.nanosec), None)
         if t0 is not None:
-            self.latencies_s.append(time.perf_counter() - t0)
+            self.latencies_s.append(t_rx - t0)
+
+    def _on_cmds(self, batch: list) -> None:
+        """The hot path's batch (under self._lock already): one receive time, taken first, for all."""
+        t_rx = time.perf_counter()
+        for m, _ in batch:
+            t0 = self.sent.pop((m.header.stamp.sec, m.header.stamp.nanosec), None)
+            if t0 is not None:
+                self.latencies_s.append(t_rx - t0)
 
     def measure(self, samples: int, timeout_s: float = 120.0) -> list[float]:
         """Arm and take off (so that the full SOSM step runs), then collect ``samples`` latencies."""
@@ -157,10 +187,12 @@ class LatencyProbe(Node):
             fut = self.clients_[name].call_async(Trigger.Request())
             while not fut.done():
                 _spin_once(self, timeout_sec=0.05)
-        self.latencies_s.clear()
+        with self._lock:
+            self.latencies_s.clear()
         while len(self.latencies_s) < samples and time.monotonic() < end:
             _spin_once(self, timeout_sec=0.05)
-        return list(self.latencies_s)
+        with self._lock:
+            return list(self.latencies_s[:samples])
 
 
 class MissionNode(Node):

@@ -291,7 +291,7 @@ def _bench(args) -> int:
         res = bench.bench_bag(args.messages)
         bench.print_bag(res)
     elif args.bench_cmd == "ros":
-        res = bench.bench_ros(args.samples, not args.no_mission)
+        res = bench.bench_ros(args.samples, not args.no_mission, args.probe)
         bench.print_ros(res)
     else:
         res = bench.bench_sim(args.seconds, not args.no_batch, not args.quiet)
@@ -508,6 +508,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = bsub.add_parser("ros", help="pose->command latency through the controller node; lockstep mission speed")
     s.add_argument("--samples", type=int, default=1500, help="latency samples at 75 Hz (default 1500, 20 s)")
     s.add_argument("--no-mission", action="store_true", help="skip the lockstep mission")
+    s.add_argument("--probe", choices=("both", "lean", "executor"), default="both",
+                   help="lean: the probe takes the commands on its own thread (latency_*); executor: through its "
+                        "executor, as before 2026-12-22 (executor_probe_latency_*); both (default), one after the other")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     from quad_flight_data.cli import add_commands as add_bag_commands
