@@ -127,3 +127,74 @@ def test_a_signal_ends_the_controller_with_its_hot_path_running(sig):
     err = seen + err
     assert code == 0, err
     assert "stalled" not in err and "did not stop" not in err and "Traceback" not in err, err
+
+
+GENERIC = """
+import json, sys, threading, time
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+from quad_common.hot_path import HotPath
+rclpy.init()
+n = Node("hot_path_generic")
+got, out = [], {}
+def handler(batch):
+    got.extend(m.data for m, _ in batch)
+    if "boom" in got:
+        raise ValueError("boom")
+lock = threading.Lock()
+hot = HotPath(n, lock, "generic")
+sub = hot.subscribe(String, "hot_in", 10, handler)
+hot.start()
+pub = n.create_publisher(String, "hot_in", 10)
+ex = SingleThreadedExecutor(); ex.add_node(n)
+end = time.monotonic() + 60
+while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+for k in range(5):
+    pub.publish(String(data=str(k)))
+while len(got) < 5 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+out["in_order"] = got[:5]
+out["executor_sees_it"] = ex.can_execute(sub)
+try:
+    hot.subscribe(String, "late", 10, handler)
+    out["late"] = "accepted"
+except RuntimeError as e:
+    out["late"] = str(e)
+pub.publish(String(data="boom"))
+while hot.running and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.05)
+out["stopped_by_error"] = not hot.running
+try:
+    hot.stop()
+    out["stop"] = "no error"
+except RuntimeError as e:
+    out["stop"] = str(e)
+# A second path, stopped while it waits (no message): it ends, and destroy_node does not hang.
+hot2 = HotPath(n, lock, "idle"); hot2.subscribe(String, "idle_in", 10, handler); hot2.start()
+time.sleep(0.3)
+hot2.stop(); out["idle_stopped"] = not hot2.running
+# A third, left running when the context shuts down: it ends by itself.
+hot3 = HotPath(n, lock, "at_shutdown"); hot3.subscribe(String, "idle_in3", 10, handler); hot3.start()
+time.sleep(0.3)
+ex.remove_node(n)
+rclpy.shutdown()
+t3 = hot3._thread; t3.join(10); out["ended_at_shutdown"] = not t3.is_alive()
+print(json.dumps(out))
+"""
+
+
+def test_the_hot_path_loop_in_order_stops_on_request_on_shutdown_and_on_a_handler_error():
+    out = subprocess.run([sys.executable, "-c", GENERIC], env=ros_env(new_domain_id()), capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["in_order"] == ["0", "1", "2", "3", "4"], r
+    assert r["executor_sees_it"] is False
+    assert "after start" in r["late"], r
+    # The handler's exception ends the thread, says so on stderr, and stop() raises it.
+    assert r["stopped_by_error"] and "boom" in r["stop"], r
+    assert "hot-path thread failed" in out.stderr
+    assert r["idle_stopped"] and r["ended_at_shutdown"], r
