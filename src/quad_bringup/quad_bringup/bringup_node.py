@@ -136,7 +136,8 @@ class LatencyProbe(Node):
         self.latencies_s: list[float] = []
         self.state = "UNKNOWN"
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
-        self.create_timer(1.0 / rate_hz, self._publish)
+        self.period_s = 1.0 / rate_hz
+        self._timer = self.create_timer(self.period_s, self._publish)
         if self.hot is not None:
             self.hot.start()
 
@@ -189,8 +190,20 @@ class LatencyProbe(Node):
                 _spin_once(self, timeout_sec=0.05)
         with self._lock:
             self.latencies_s.clear()
-        while len(self.latencies_s) < samples and time.monotonic() < end:
-            _spin_once(self, timeout_sec=0.05)
+        if self.hot is None:
+            while len(self.latencies_s) < samples and time.monotonic() < end:
+                _spin_once(self, timeout_sec=0.05)
+        else:
+            # No executor while measuring: this thread publishes on its own schedule and sleeps (the GIL
+            # released) between samples, so the hot path's receive never waits for a wait-set rebuild here.
+            self._timer.cancel()
+            t_next = time.perf_counter()
+            while len(self.latencies_s) < samples and time.monotonic() < end:
+                if not rclpy.ok():
+                    raise KeyboardInterrupt
+                self._publish()
+                t_next += self.period_s
+                time.sleep(max(0.0, t_next - time.perf_counter()))
         with self._lock:
             return list(self.latencies_s[:samples])
 
