@@ -55,10 +55,11 @@ from .request_log import Request
 from .safety import ARM_CHECKS, VehicleState
 
 # GIL hand-off [s] (sys.setswitchinterval): how long the hot-path thread, woken by a pose, may wait for
-# the GIL while the main thread runs Python (its executor rebuilding a wait set, a service). CPython's
-# default is 5 ms; measured in docs/benchmarks.md ("Where the node path's time goes"). The environment
-# variable QUAD_SOSM_SWITCH_INTERVAL_S overrides it (for that measurement only).
-SWITCH_INTERVAL_S = 0.0005
+# the GIL while the main thread runs Python (its executor rebuilding a wait set, a service). Kept at
+# CPython's default, 5 ms: 0.5 ms was measured and bought nothing on the shared 2-core host (4 interleaved
+# runs, load 15-29: p50 9.0 ms with 0.5 ms, 6.0 ms with 5 ms; docs/benchmarks.md, "Where the node path's
+# time goes"). The environment variable QUAD_SOSM_SWITCH_INTERVAL_S overrides it (for that measurement).
+SWITCH_INTERVAL_S = 0.005
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source",
