@@ -25,6 +25,7 @@ from typing import Any, Generic, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -34,6 +35,22 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from .config import ConfigError, from_params, param_specs
 from .params_file import node_params, parse_value
 from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the nodes)
+
+
+class NeverExecuted(CallbackGroup):
+    """A callback group no executor runs: its subscriptions stay out of every executor's wait set, and
+    their owner takes their messages itself (``sub.handle.take_message``, as rclpy's executor does):
+    the controller's mocap hot path (hot_path.py), the recorder's and the mission client's one pass per
+    wake-up. rclpy's ``Executor.can_execute`` asks the group (executors.py)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 T = TypeVar("T")
 

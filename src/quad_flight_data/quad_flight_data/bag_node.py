@@ -13,14 +13,13 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from quad_common.ros_node import NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node
+from quad_common.ros_node import NeverExecuted, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node
 from quad_common.config import ConfigError
 
 from .bag_format import BagError
@@ -61,19 +60,6 @@ def clock_cdr_ns(data: bytes) -> int | None:
     return sec * 1_000_000_000 + nsec
 
 
-class _NeverExecuted(CallbackGroup):
-    """A callback group the executor never runs: its subscriptions stay out of every wait set and are
-    taken by RecorderNode._take_all instead."""
-
-    def can_execute(self, entity) -> bool:
-        return False
-
-    def beginning_execution(self, entity) -> bool:
-        return False
-
-    def ending_execution(self, entity) -> None:
-        pass
-
 
 class RecorderNode(Node):
     def __init__(self):
@@ -90,7 +76,7 @@ class RecorderNode(Node):
         # that never runs) and are taken in one pass at each /clock and on a wall-clock timer (a flight
         # without /clock, the realtime one): the executor's wait-set rebuild per message
         # was most of the recorder's CPU at ~1000 messages per simulated second (docs/benchmarks.md).
-        self._passive = _NeverExecuted() if p.take_period_s > 0.0 else None
+        self._passive = NeverExecuted() if p.take_period_s > 0.0 else None
         if self._passive is not None:
             self.create_timer(p.take_period_s, self._take_all, clock=RosClock(clock_type=ClockType.STEADY_TIME))
         # How far the bag has got, for a lockstep simulator (lockstep_recorder_max_lag_s) to wait on: a
