@@ -7,6 +7,7 @@
     quadfly paper loop --out DIR          Sec. III-C, figures + metrics.json
     quadfly paper notes                   the measurements quoted in docs/paper-notes.md
     quadfly bench sim                     speed of the 1 kHz closed loop, each core step, the batched engine
+    quadfly bench core                    the controller core's cost per pose (µs, callgrind instructions)
     quadfly keygen FILE                   a new MAVLink 2 signing key (refuses to overwrite)
     quadfly calibrate thrust STAND.csv    the bridge's thrust map from thrust-stand data
     quadfly motor-test --motor N ...      one motor at a time, props off, through the link and stage
@@ -290,6 +291,10 @@ def _bench(args) -> int:
     elif args.bench_cmd == "bag":
         res = bench.bench_bag(args.messages)
         bench.print_bag(res)
+    elif args.bench_cmd == "core":
+        from .core_bench import bench_core, print_core
+        res = bench_core(tuple(args.files), args.repeats, args.callgrind, not args.quiet)
+        print_core(res)
     elif args.bench_cmd == "ros":
         res = bench.bench_ros(args.samples, not args.no_mission)
         bench.print_ros(res)
@@ -503,6 +508,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_bench)
     s = bsub.add_parser("bag", help="bag writer throughput per storage; read and salvage speed")
     s.add_argument("--messages", type=int, default=50000)
+    s.add_argument("--json", help="also write the figures to this JSON file")
+    s.set_defaults(func=_bench)
+    s = bsub.add_parser("core", help="the controller core's cost per 75 Hz pose (FlightCore on recorded inputs): "
+                        "CPU µs per pose, with --callgrind instructions per pose")
+    from .core_bench import CORE_FILES
+    s.add_argument("--files", nargs="+", default=list(CORE_FILES), help="controller files in config/ (default: "
+                   + ", ".join(CORE_FILES) + "), each with config/controller_sim.yaml")
+    s.add_argument("--repeats", type=int, default=7, help="replays per file; the median is reported (default 7)")
+    s.add_argument("--callgrind", action="store_true", help="also count instructions per pose with valgrind's "
+                   "callgrind (two runs per file, ~1-3 min each)")
+    s.add_argument("--quiet", action="store_true", help="no progress lines")
     s.add_argument("--json", help="also write the figures to this JSON file")
     s.set_defaults(func=_bench)
     s = bsub.add_parser("ros", help="pose->command latency through the controller node; lockstep mission speed")
