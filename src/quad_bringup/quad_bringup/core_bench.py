@@ -10,9 +10,9 @@ reproduces the recorded commands exactly; the bench checks that (``commands_iden
 
 Two figures per controller file: µs per pose (median of repeats: wall time, moved by a loaded host)
 (this thread's CPU time, so that the wait for a core on a loaded host is not counted; its caches
-still are) and instructions per pose (``--callgrind``: ``valgrind --tool=callgrind`` on one and on two replays of
-the recorded flight, the difference divided by the poses of one replay: imports, start-up and the
-recording cancel; this count includes the watchdog ticks between poses, ~1.3 a pose at 100 Hz; it
+still are) and instructions per pose (``--callgrind``: ``valgrind --tool=callgrind`` on a process that loads the
+recording, builds the core and replays the flight, and on one that does the same without feeding
+it: the difference divided by the poses; imports, start-up and the core's construction cancel; this count includes the watchdog ticks between poses, ~1.3 a pose at 100 Hz; it
 does not depend on the host's load).
 """
 from __future__ import annotations
@@ -132,11 +132,12 @@ def replay(name: str, events: list, params=None):
 
 
 def _callgrind_ir(pickle_path: Path, name: str, replays: int) -> int:
-    """Instructions executed by a process that loads the recording and replays it ``replays`` times."""
+    """Instructions executed by a process that loads the recording, builds a core and feeds it the
+    recording (``replays`` 1) or nothing (0)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "cg.out"
         code = ("import pickle, sys; from quad_bringup import core_bench as b; ev = pickle.load(open(sys.argv[1], 'rb')); "
-                "p = b._params(sys.argv[2]); [b.replay(sys.argv[2], ev, p) for _ in range(int(sys.argv[3]))]")
+                "p = b._params(sys.argv[2]); b.replay(sys.argv[2], ev if sys.argv[3] == '1' else [], p)")
         r = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, "-c", code,
                             str(pickle_path), name, str(replays)], capture_output=True, text=True)
         m = re.search(r"Collected : (\d+)", r.stderr)
@@ -164,8 +165,8 @@ def bench_core(files=CORE_FILES, repeats: int = 7, callgrind: bool = False, prog
             with tempfile.TemporaryDirectory() as tmp:
                 pk = Path(tmp) / "events.pkl"
                 pk.write_bytes(pickle.dumps(events))
-                one, two = _callgrind_ir(pk, name, 1), _callgrind_ir(pk, name, 2)
-            r["instructions_per_pose"] = (two - one) / poses
+                none, one = _callgrind_ir(pk, name, 0), _callgrind_ir(pk, name, 1)
+            r["instructions_per_pose"] = (one - none) / poses
         res["files"][name] = r
         if progress:
             print(f"[bench core] {name}: {r['us_per_pose_median']:.1f} us per pose"
