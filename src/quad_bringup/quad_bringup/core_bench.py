@@ -8,12 +8,13 @@ parameters, and only the replay is timed: everything the node's pose callback ha
 mode with the predictor) and the watchdog ticks in between. The core is deterministic, so the replay
 reproduces the recorded commands exactly; the bench checks that (``commands_identical``).
 
-Two figures per controller file: µs per pose (median of repeats: wall time, moved by a loaded host)
-(this thread's CPU time, so that the wait for a core on a loaded host is not counted; its caches
-still are) and instructions per pose (``--callgrind``: ``valgrind --tool=callgrind`` on a process that loads the
+Two figures per controller file, both including the watchdog ticks between poses (~1.3 a pose at
+100 Hz): µs per pose, this process's CPU time over a whole replay divided by its poses, median of
+repeats (the wait for a core on a loaded host is not counted; its caches still are); and with
+``--callgrind`` instructions per pose: ``valgrind --tool=callgrind`` on a process that loads the
 recording, builds the core and replays the flight, and on one that does the same without feeding
-it: the difference divided by the poses; imports, start-up and the core's construction cancel; this count includes the watchdog ticks between poses, ~1.3 a pose at 100 Hz; it
-does not depend on the host's load).
+it, the difference divided by the poses (imports, start-up and the core's construction cancel; the
+count does not depend on the host's load).
 """
 from __future__ import annotations
 
@@ -103,32 +104,39 @@ def record(name: str) -> list:
     return events
 
 
-def replay(name: str, events: list, params=None):
-    """A fresh core fed ``events``; (seconds in on_pose + on_twist, poses, commands identical, seconds in
-    the watchdog ticks)."""
+def replay(name: str, events: list, params=None, check: bool = False):
+    """A fresh core fed ``events``: (this process's CPU seconds for the whole replay, poses, commands
+    identical to the recorded ones, or None unless ``check``). No timer per call: a CPU-time clock costs
+    ~10 µs a read on this VM (a system call), a wall clock ~1 µs; both would be most of what is measured."""
     from quad_sosm_control.flight_core import FlightCore
     core = FlightCore(params if params is not None else _params(name))
-    pc = time.thread_time         # this thread's CPU time: what a loaded host's scheduler does not add
-    spent, poses, same, ticks = 0.0, 0, True, 0.0
-    for kind, args, want in events:
+    poses = sum(1 for e in events if e[0] == "pose")
+    on_pose, on_twist, tick = core.on_pose, core.on_twist, core.tick
+    if check:
+        same = True
+        for kind, args, want in events:
+            if kind == "pose":
+                cmd = on_pose(*args)
+            elif kind == "twist":
+                cmd = on_twist(*args)
+            elif kind == "tick":
+                cmd = tick(*args)
+            else:
+                getattr(core, kind)(*args)
+                continue
+            same = same and _key(cmd) == want
+        return 0.0, poses, same
+    t0 = time.process_time()
+    for kind, args, _ in events:
         if kind == "pose":
-            t0 = pc()
-            cmd = core.on_pose(*args)
-            spent += pc() - t0
-            poses += 1
+            on_pose(*args)
         elif kind == "twist":
-            t0 = pc()
-            cmd = core.on_twist(*args)
-            spent += pc() - t0
+            on_twist(*args)
         elif kind == "tick":
-            t0 = pc()
-            cmd = core.tick(*args)
-            ticks += pc() - t0
+            tick(*args)
         else:
             getattr(core, kind)(*args)
-            continue
-        same = same and _key(cmd) == want
-    return spent, poses, same, ticks
+    return time.process_time() - t0, poses, None
 
 
 def _callgrind_ir(pickle_path: Path, name: str, replays: int) -> int:
@@ -153,12 +161,10 @@ def bench_core(files=CORE_FILES, repeats: int = 7, callgrind: bool = False, prog
     for name in files:
         events = record(name)
         params = _params(name)
-        runs = [replay(name, events, params) for _ in range(repeats)]
-        poses = runs[0][1]
-        us = [x[0] / poses * 1e6 for x in runs]
+        _, poses, same = replay(name, events, params, check=True)
+        us = [replay(name, events, params)[0] / poses * 1e6 for _ in range(repeats)]
         r = {"poses": poses, "us_per_pose_median": statistics.median(us), "us_per_pose_min": min(us),
-             "tick_us_per_pose_median": statistics.median(x[3] / poses * 1e6 for x in runs),
-             "commands_identical": all(x[2] for x in runs)}
+             "commands_identical": same}
         if callgrind:
             if shutil.which("valgrind") is None:
                 raise RuntimeError("--callgrind: valgrind is not installed")
@@ -177,8 +183,8 @@ def bench_core(files=CORE_FILES, repeats: int = 7, callgrind: bool = False, prog
 
 def print_core(res: dict) -> None:
     print(f"quadfly bench core  (Python {res['python']}, {res['machine']}, load {res['load_average_1min']:.2f}): "
-          f"FlightCore.on_pose + on_twist (+ watchdog ticks) per 75 Hz pose, {res['flight_s']:.0f} s flight replayed")
+          f"FlightCore.on_pose + on_twist + watchdog ticks, CPU per 75 Hz pose, {res['flight_s']:.0f} s flight replayed")
     for name, r in res["files"].items():
         ir = f"{r['instructions_per_pose']:10.0f} instr/pose" if "instructions_per_pose" in r else ""
         print(f"  {name:<38} {r['poses']:5d} poses  {r['us_per_pose_median']:7.1f} us/pose (min {r['us_per_pose_min']:.1f})"
-              f" ticks {r['tick_us_per_pose_median']:.1f} us/pose  {ir}  replay identical: {r['commands_identical']}")
+              f"  {ir}  replay identical: {r['commands_identical']}")
