@@ -312,3 +312,18 @@ def test_the_bridges_measured_link_latency_reaches_the_predictor_through_vehicle
         off, use_measured_link_latency=False))))
     core.on_vehicle_state(vs(0.0371), 1.0)
     assert core.compensated.predictor.link_latency_s == LINK
+
+
+def test_fused_rk4_step_is_bit_identical_to_the_step_of_the_derivative():
+    """The fused RK4 (issue 14: the prediction's cost) against RK4 of ``_deriv`` as written out
+    (``_rk4_reference``), on random states, wrenches, disturbances and steps: equal to the last bit,
+    so that the compensated flights (and the bags replayed with --expect-identical) do not move."""
+    rng = np.random.default_rng(14)
+    pred = Predictor(params(), VEH.mass_kg, VEH.gravity_mps2)
+    for _ in range(300):
+        q = rng.normal(size=4)
+        x = [*rng.normal(size=3), *rng.normal(size=3), *(q / np.linalg.norm(q)), *rng.normal(scale=3.0, size=3)]
+        x = [float(v) for v in x]
+        thrust, tau = float(rng.uniform(0.0, 12.0)), tuple(float(v) for v in rng.normal(scale=0.05, size=3))
+        d, h = tuple(float(v) for v in rng.normal(size=3)), float(rng.uniform(1e-4, 0.01))
+        assert pred._rk4(x, thrust, tau, h, d) == pred._rk4_reference(x, thrust, tau, h, d)

@@ -226,6 +226,59 @@ class Predictor:
                 n[3] * rx + n[4] * ry + n[5] * rz, n[6] * rx + n[7] * ry + n[8] * rz)
 
     def _rk4(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
+        """One RK4 step of ``_deriv``, fused: the same operations in the same order (bit-identical to
+        evaluating ``_deriv`` at x, x + h/2 k1, x + h/2 k2, x + h k3), without the per-stage lists and
+        zips, which were most of the prediction's cost (issue 14). Positions enter no derivative, so
+        the stages carry only velocity, attitude and rate; ``_deriv`` stays the readable reference
+        (test_predictor compares the two)."""
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = self._j
+        n0, n1, n2, n3, n4, n5, n6, n7, n8 = self._jinv
+        a = thrust / self.mass_kg
+        a2 = a * 2.0                      # _deriv's a * 2.0 * (...) is (a * 2.0) * (...)
+        grav = self.gravity_mps2
+        d0, d1, d2 = d
+        t0, t1, t2 = tau
+
+        def f(vx, vy, vz, w, i, j, k, ox, oy, oz):
+            # _deriv without the position part (its derivative is the velocity itself)
+            hx = m0 * ox + m1 * oy + m2 * oz
+            hy = m3 * ox + m4 * oy + m5 * oz
+            hz = m6 * ox + m7 * oy + m8 * oz
+            rx = t0 - (oy * hz - oz * hy)
+            ry = t1 - (oz * hx - ox * hz)
+            rz = t2 - (ox * hy - oy * hx)
+            return (a2 * (i * k + w * j) + d0, a2 * (j * k - w * i) + d1,
+                    a * (w * w - i * i - j * j + k * k) - grav + d2,
+                    -0.5 * (i * ox + j * oy + k * oz), 0.5 * (w * ox + j * oz - k * oy),
+                    0.5 * (w * oy + k * ox - i * oz), 0.5 * (w * oz + i * oy - j * ox),
+                    n0 * rx + n1 * ry + n2 * rz, n3 * rx + n4 * ry + n5 * rz, n6 * rx + n7 * ry + n8 * rz)
+
+        px, py, pz, vx, vy, vz, w, i, j, k, ox, oy, oz = x
+        hh = 0.5 * h                      # _rk4's 0.5 * h * b is (0.5 * h) * b
+        a1 = f(vx, vy, vz, w, i, j, k, ox, oy, oz)
+        vx2, vy2, vz2 = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
+        a2_ = f(vx2, vy2, vz2, w + hh * a1[3], i + hh * a1[4], j + hh * a1[5], k + hh * a1[6],
+                ox + hh * a1[7], oy + hh * a1[8], oz + hh * a1[9])
+        vx3, vy3, vz3 = vx + hh * a2_[0], vy + hh * a2_[1], vz + hh * a2_[2]
+        a3 = f(vx3, vy3, vz3, w + hh * a2_[3], i + hh * a2_[4], j + hh * a2_[5], k + hh * a2_[6],
+               ox + hh * a2_[7], oy + hh * a2_[8], oz + hh * a2_[9])
+        vx4, vy4, vz4 = vx + h * a3[0], vy + h * a3[1], vz + h * a3[2]
+        a4 = f(vx4, vy4, vz4, w + h * a3[3], i + h * a3[4], j + h * a3[5], k + h * a3[6],
+               ox + h * a3[7], oy + h * a3[8], oz + h * a3[9])
+        h6 = h / 6.0                      # h / 6.0 * (b + 2c + 2d + e), left to right
+        y = [px + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4), py + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
+             pz + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)]
+        for c, v in enumerate((vx, vy, vz, w, i, j, k, ox, oy, oz)):
+            y.append(v + h6 * (a1[c] + 2.0 * a2_[c] + 2.0 * a3[c] + a4[c]))
+        nq = math.sqrt(y[6] * y[6] + y[7] * y[7] + y[8] * y[8] + y[9] * y[9])
+        y[6] /= nq
+        y[7] /= nq
+        y[8] /= nq
+        y[9] /= nq
+        return y
+
+    def _rk4_reference(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
+        """RK4 of ``_deriv`` as written before the fusion: the oracle of ``_rk4`` in test_predictor."""
         f = self._deriv
         k1 = f(x, thrust, tau, d)
         k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], thrust, tau, d)
