@@ -426,8 +426,11 @@ class FlightCore:
             # the SOSM restarted (t0, σ = 0). Holding "where it is found" instead turned a 0.15 s
             # mocap stall during take-off into a vehicle that declared FLYING at 0.25 m (HIL test).
             self._reset_law()
+        sp = None
         if sup.state is FlightState.ARMED or sup.state in AIRBORNE:
-            sp = self._source.at(st.t_s - self._source_t0) if sup.state in AIRBORNE else None
+            t_now = st.t_s - self._source_t0
+            if sup.state in AIRBORNE:
+                sp, sp_t, sp_id = self._source.at(t_now), t_now, self._source_id
             why = self.crash.update(st.stamp_s, st.vel_enu, st.q_enu_flu, st.omega_flu,
                                     sp is not None and not sp.position_control)
             if why is None and sup.state in AIRBORNE:
@@ -443,7 +446,13 @@ class FlightCore:
             dt = 0.0
         # tracking mode: the reference at the instant the command takes effect (0 without the predictor)
         ahead = self.compensated.lookahead_s(dt) if self.compensated is not None else 0.0
-        sp = self._source.at(st.t_s + ahead - self._source_t0)
+        t_ref = st.t_s + ahead - self._source_t0
+        # Without a lookahead this is the instant the safety checks above evaluated: the setpoint sources
+        # are pure functions of time, so theirs is reused (issue 14: one reference evaluation a pose) unless
+        # the checks started another source (hold, landing) or the instant differs in any bit.
+        if not (sp is not None and sp_id == self._source_id and t_ref == sp_t
+                and math.copysign(1.0, t_ref) == math.copysign(1.0, sp_t)):
+            sp = self._source.at(t_ref)
         if sup.state is FlightState.TAKING_OFF and sp.done:
             tol = self.params.supervisor.takeoff_tolerance_m
             if abs(st.pos_enu[2] - sp.pos_enu[2]) < tol:

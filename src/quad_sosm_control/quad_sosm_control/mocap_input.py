@@ -157,7 +157,11 @@ class InputCounters:
 
 
 def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
+    isfinite = math.isfinite          # a loop, not all() over a generator: ~2x faster on 8 values
+    for v in vals:
+        if not isfinite(v):
+            return False
+    return True
 
 
 def _norm3(v: Vec3) -> float:

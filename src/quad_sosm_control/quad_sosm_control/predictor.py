@@ -41,6 +41,7 @@ import numpy as np
 from quad_common.config import Validated, param
 
 from .control_api import State, Target, Wrench
+from .flatness import FlatPoint
 from .quaternion import Vec3
 
 Wrench4 = tuple[float, float, float, float]     # (T [N], τ_x, τ_y, τ_z [N·m] body FLU)
@@ -419,9 +420,10 @@ class Compensated:
         s_pred = pred.predict(s, stamp_s, dt_s)
         d = pred.disturbance_mps2
         if target.attitude is None and d != (0.0, 0.0, 0.0):
-            pt = target.point
-            target = dataclasses.replace(target, point=dataclasses.replace(
-                pt, acc_enu=(pt.acc_enu[0] - d[0], pt.acc_enu[1] - d[1], pt.acc_enu[2] - d[2])))
+            pt = target.point          # built directly: dataclasses.replace costs ~10 µs a pose (issue 14)
+            target = Target(FlatPoint(pt.pos_enu, pt.vel_enu, (pt.acc_enu[0] - d[0], pt.acc_enu[1] - d[1],
+                                                              pt.acc_enu[2] - d[2]), pt.jerk_enu, pt.yaw_rad,
+                                      pt.yaw_rate_rps, pt.snap_enu), target.attitude, target.segment)
         w = self.inner.step(s_pred, target, dt_s)
         thrust, torque = pred.lead(w.thrust_n / pred.thrust_efficiency, w.torque_flu, stamp_s, dt_s)
         return Wrench(thrust, torque, w.q_d_enu_flu, w.info)

@@ -119,21 +119,30 @@ class PhaseInOut:
     ramp_s: float
     total_rad: float = math.inf
 
+    def __post_init__(self) -> None:
+        # what derivatives() needs at every sample, computed once (issue 14: it built a Phase per call);
+        # the same expressions as before, so the same values
+        ramp_used = min(self.ramp_s, self.total_rad / self.omega_rps)
+        object.__setattr__(self, "_ramp_used_s", ramp_used)
+        object.__setattr__(self, "_ramp", Phase(self.omega_rps, ramp_used))
+        if math.isinf(self.total_rad):
+            duration = math.inf
+        else:
+            duration = 2.0 * ramp_used + (self.total_rad - self.omega_rps * ramp_used) / self.omega_rps
+        object.__setattr__(self, "_duration_s", duration)
+
     @property
     def ramp_used_s(self) -> float:
-        return min(self.ramp_s, self.total_rad / self.omega_rps)
+        return self._ramp_used_s
 
     @property
     def duration_s(self) -> float:
-        if math.isinf(self.total_rad):
-            return math.inf
-        tr = self.ramp_used_s
-        return 2.0 * tr + (self.total_rad - self.omega_rps * tr) / self.omega_rps
+        return self._duration_s
 
     def derivatives(self, t: float) -> tuple[float, float, float, float, float]:
-        ramp = Phase(self.omega_rps, self.ramp_used_s)
-        end = self.duration_s
-        if t <= end - self.ramp_used_s:
+        ramp = self._ramp
+        end = self._duration_s
+        if t <= end - self._ramp_used_s:
             return ramp.derivatives(t)
         if t >= end:
             return self.total_rad, 0.0, 0.0, 0.0, 0.0
