@@ -32,7 +32,6 @@ at the predicted instant (``lookahead_s``).
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -267,16 +266,20 @@ class Predictor:
         a4 = f(vx4, vy4, vz4, w + h * a3[3], i + h * a3[4], j + h * a3[5], k + h * a3[6],
                ox + h * a3[7], oy + h * a3[8], oz + h * a3[9])
         h6 = h / 6.0                      # h / 6.0 * (b + 2c + 2d + e), left to right
-        y = [px + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4), py + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
-             pz + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4)]
-        for c, v in enumerate((vx, vy, vz, w, i, j, k, ox, oy, oz)):
-            y.append(v + h6 * (a1[c] + 2.0 * a2_[c] + 2.0 * a3[c] + a4[c]))
-        nq = math.sqrt(y[6] * y[6] + y[7] * y[7] + y[8] * y[8] + y[9] * y[9])
-        y[6] /= nq
-        y[7] /= nq
-        y[8] /= nq
-        y[9] /= nq
-        return y
+        qw = w + h6 * (a1[3] + 2.0 * a2_[3] + 2.0 * a3[3] + a4[3])
+        qi = i + h6 * (a1[4] + 2.0 * a2_[4] + 2.0 * a3[4] + a4[4])
+        qj = j + h6 * (a1[5] + 2.0 * a2_[5] + 2.0 * a3[5] + a4[5])
+        qk = k + h6 * (a1[6] + 2.0 * a2_[6] + 2.0 * a3[6] + a4[6])
+        nq = math.sqrt(qw * qw + qi * qi + qj * qj + qk * qk)
+        return [px + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4), py + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
+                pz + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
+                vx + h6 * (a1[0] + 2.0 * a2_[0] + 2.0 * a3[0] + a4[0]),
+                vy + h6 * (a1[1] + 2.0 * a2_[1] + 2.0 * a3[1] + a4[1]),
+                vz + h6 * (a1[2] + 2.0 * a2_[2] + 2.0 * a3[2] + a4[2]),
+                qw / nq, qi / nq, qj / nq, qk / nq,
+                ox + h6 * (a1[7] + 2.0 * a2_[7] + 2.0 * a3[7] + a4[7]),
+                oy + h6 * (a1[8] + 2.0 * a2_[8] + 2.0 * a3[8] + a4[8]),
+                oz + h6 * (a1[9] + 2.0 * a2_[9] + 2.0 * a3[9] + a4[9])]
 
     def _rk4_reference(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
         """RK4 of ``_deriv`` as written before the fusion: the oracle of ``_rk4`` in test_predictor."""
