@@ -307,11 +307,16 @@ class Predictor:
         i = self._active(t_s)
         d = self.disturbance_mps2
         eta = self.thrust_efficiency
+        eff, cmd, last = self._eff, self._cmd, len(self._eff) - 1
+        tau = self.params.motor_time_constant_s
+        k = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0   # _lag's factor over h, the same every step
         for _ in range(n):
-            while i + 1 < len(self._eff) and self._eff[i + 1] <= t_s + 1e-12:
+            while i < last and eff[i + 1] <= t_s + 1e-12:
                 i += 1
-            if i >= 0:
-                w = self._lag(w, self._cmd[i], h)
+            if i >= 0:                        # _lag(w, cmd[i], h), inlined
+                u = cmd[i]
+                w = u if tau <= 0.0 else (w[0] + (u[0] - w[0]) * k, w[1] + (u[1] - w[1]) * k,
+                                          w[2] + (u[2] - w[2]) * k, w[3] + (u[3] - w[3]) * k)
             t_s += h
             thrust = eta * w[0] if w[0] > 0.0 else 0.0
             if on_ground:
