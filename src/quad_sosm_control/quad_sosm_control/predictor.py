@@ -255,31 +255,33 @@ class Predictor:
 
         px, py, pz, vx, vy, vz, w, i, j, k, ox, oy, oz = x
         hh = 0.5 * h                      # _rk4's 0.5 * h * b is (0.5 * h) * b
-        a1 = f(vx, vy, vz, w, i, j, k, ox, oy, oz)
-        vx2, vy2, vz2 = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
-        a2_ = f(vx2, vy2, vz2, w + hh * a1[3], i + hh * a1[4], j + hh * a1[5], k + hh * a1[6],
-                ox + hh * a1[7], oy + hh * a1[8], oz + hh * a1[9])
-        vx3, vy3, vz3 = vx + hh * a2_[0], vy + hh * a2_[1], vz + hh * a2_[2]
-        a3 = f(vx3, vy3, vz3, w + hh * a2_[3], i + hh * a2_[4], j + hh * a2_[5], k + hh * a2_[6],
-               ox + hh * a2_[7], oy + hh * a2_[8], oz + hh * a2_[9])
-        vx4, vy4, vz4 = vx + h * a3[0], vy + h * a3[1], vz + h * a3[2]
-        a4 = f(vx4, vy4, vz4, w + h * a3[3], i + h * a3[4], j + h * a3[5], k + h * a3[6],
-               ox + h * a3[7], oy + h * a3[8], oz + h * a3[9])
+        # stage derivatives as named locals (unpacked: no indexing): u = velocity, q = attitude, r = rate
+        ux1, uy1, uz1, qw1, qi1, qj1, qk1, rx1, ry1, rz1 = f(vx, vy, vz, w, i, j, k, ox, oy, oz)
+        vx2, vy2, vz2 = vx + hh * ux1, vy + hh * uy1, vz + hh * uz1
+        ux2, uy2, uz2, qw2, qi2, qj2, qk2, rx2, ry2, rz2 = f(
+            vx2, vy2, vz2, w + hh * qw1, i + hh * qi1, j + hh * qj1, k + hh * qk1,
+            ox + hh * rx1, oy + hh * ry1, oz + hh * rz1)
+        vx3, vy3, vz3 = vx + hh * ux2, vy + hh * uy2, vz + hh * uz2
+        ux3, uy3, uz3, qw3, qi3, qj3, qk3, rx3, ry3, rz3 = f(
+            vx3, vy3, vz3, w + hh * qw2, i + hh * qi2, j + hh * qj2, k + hh * qk2,
+            ox + hh * rx2, oy + hh * ry2, oz + hh * rz2)
+        vx4, vy4, vz4 = vx + h * ux3, vy + h * uy3, vz + h * uz3
+        ux4, uy4, uz4, qw4, qi4, qj4, qk4, rx4, ry4, rz4 = f(
+            vx4, vy4, vz4, w + h * qw3, i + h * qi3, j + h * qj3, k + h * qk3,
+            ox + h * rx3, oy + h * ry3, oz + h * rz3)
         h6 = h / 6.0                      # h / 6.0 * (b + 2c + 2d + e), left to right
-        qw = w + h6 * (a1[3] + 2.0 * a2_[3] + 2.0 * a3[3] + a4[3])
-        qi = i + h6 * (a1[4] + 2.0 * a2_[4] + 2.0 * a3[4] + a4[4])
-        qj = j + h6 * (a1[5] + 2.0 * a2_[5] + 2.0 * a3[5] + a4[5])
-        qk = k + h6 * (a1[6] + 2.0 * a2_[6] + 2.0 * a3[6] + a4[6])
+        qw = w + h6 * (qw1 + 2.0 * qw2 + 2.0 * qw3 + qw4)
+        qi = i + h6 * (qi1 + 2.0 * qi2 + 2.0 * qi3 + qi4)
+        qj = j + h6 * (qj1 + 2.0 * qj2 + 2.0 * qj3 + qj4)
+        qk = k + h6 * (qk1 + 2.0 * qk2 + 2.0 * qk3 + qk4)
         nq = math.sqrt(qw * qw + qi * qi + qj * qj + qk * qk)
         return [px + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4), py + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
                 pz + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
-                vx + h6 * (a1[0] + 2.0 * a2_[0] + 2.0 * a3[0] + a4[0]),
-                vy + h6 * (a1[1] + 2.0 * a2_[1] + 2.0 * a3[1] + a4[1]),
-                vz + h6 * (a1[2] + 2.0 * a2_[2] + 2.0 * a3[2] + a4[2]),
+                vx + h6 * (ux1 + 2.0 * ux2 + 2.0 * ux3 + ux4), vy + h6 * (uy1 + 2.0 * uy2 + 2.0 * uy3 + uy4),
+                vz + h6 * (uz1 + 2.0 * uz2 + 2.0 * uz3 + uz4),
                 qw / nq, qi / nq, qj / nq, qk / nq,
-                ox + h6 * (a1[7] + 2.0 * a2_[7] + 2.0 * a3[7] + a4[7]),
-                oy + h6 * (a1[8] + 2.0 * a2_[8] + 2.0 * a3[8] + a4[8]),
-                oz + h6 * (a1[9] + 2.0 * a2_[9] + 2.0 * a3[9] + a4[9])]
+                ox + h6 * (rx1 + 2.0 * rx2 + 2.0 * rx3 + rx4), oy + h6 * (ry1 + 2.0 * ry2 + 2.0 * ry3 + ry4),
+                oz + h6 * (rz1 + 2.0 * rz2 + 2.0 * rz3 + rz4)]
 
     def _rk4_reference(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
         """RK4 of ``_deriv`` as written before the fusion: the oracle of ``_rk4`` in test_predictor."""
