@@ -547,9 +547,10 @@ class FlightCore:
               ref_pos: Vec3 | None = None, sent_s: float | None = None) -> Command:
         p = self.params.supervisor
         t = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
-        lim = p.torque_max_nm
-        tq = tuple(min(m, max(-m, v)) for v, m in zip(torque, lim))
-        sat = t != thrust or tq != tuple(torque)
+        l0, l1, l2 = p.torque_max_nm
+        v0, v1, v2 = torque               # unrolled (issue 14): the same min/max per axis
+        tq = (min(l0, max(-l0, v0)), min(l1, max(-l1, v1)), min(l2, max(-l2, v2)))
+        sat = t != thrust or tq != (v0, v1, v2)
         self.saturated += sat
         if source == "control":
             self._last_thrust_n = t

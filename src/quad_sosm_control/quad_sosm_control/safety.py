@@ -256,6 +256,11 @@ class Fence:
     def __init__(self, p: SafetyParams):
         self.lo, self.hi = p.arena_min_enu_m, p.arena_max_enu_m
         self.land_margin_m, self.off_margin_m = p.fence_land_margin_m, p.fence_off_margin_m
+        # The box inside all three of stage()'s (the bounds outside() compares with, the same expressions):
+        # a position within it is FENCE_OK without the per-axis loops (issue 14: every pose is checked)
+        ms = (self.off_margin_m, self.land_margin_m, 0.0)
+        self._ok_lo = tuple(max(self.lo[i] - m for m in ms) for i in range(3))
+        self._ok_hi = tuple(min(self.hi[i] + m for m in ms) for i in range(3))
 
     def outside(self, pos_enu: Vec3, margin_m: float) -> str | None:
         """None when ``pos_enu`` is inside the box grown by ``margin_m``, else which bound it is beyond."""
@@ -269,6 +274,9 @@ class Fence:
 
     def stage(self, pos_enu: Vec3) -> tuple[int, str | None]:
         """(FENCE_OK | FENCE_SOFT | FENCE_LAND | FENCE_OFF, which bound)."""
+        lo, hi = self._ok_lo, self._ok_hi
+        if lo[0] <= pos_enu[0] <= hi[0] and lo[1] <= pos_enu[1] <= hi[1] and lo[2] <= pos_enu[2] <= hi[2]:
+            return FENCE_OK, None          # (a NaN fails these and takes the loops, as before)
         for stage, margin in ((FENCE_OFF, self.off_margin_m), (FENCE_LAND, self.land_margin_m), (FENCE_SOFT, 0.0)):
             why = self.outside(pos_enu, margin)
             if why is not None:
@@ -326,9 +334,11 @@ class CrashDetector:
         while len(hist) > 2 and t_s - hist[1][0] >= p.impact_window_s:
             del hist[0]
         t0, v_old = hist[0]
-        v1 = math.sqrt(sum(c * c for c in vel_enu))
+        # sum over a tuple, not a generator: the same floats in the same order into sum() (whose 3.12
+        # compensated summation differs from a + b + c), without the generator (issue 14)
+        v1 = math.sqrt(sum((vel_enu[0] * vel_enu[0], vel_enu[1] * vel_enu[1], vel_enu[2] * vel_enu[2])))
         if t_s - t0 >= p.impact_window_s:
-            v0 = math.sqrt(sum(c * c for c in v_old))
+            v0 = math.sqrt(sum((v_old[0] * v_old[0], v_old[1] * v_old[1], v_old[2] * v_old[2])))
             decel = math.dist(v_old, vel_enu) / (t_s - t0)
             if v0 >= p.impact_speed_min_mps and v1 < v0 and decel > p.impact_decel_mps2:
                 return (f"impact: deceleration {decel:.0f} m/s² from {v0:.2f} m/s to {v1:.2f} m/s in "
@@ -339,7 +349,7 @@ class CrashDetector:
             self._tilt_since = self._rate_since = self._lying_since = None
             return None
         tilt = qt.tilt_rad(q_enu_flu)
-        rate = math.sqrt(sum(c * c for c in omega_flu))
+        rate = math.sqrt(sum((omega_flu[0] * omega_flu[0], omega_flu[1] * omega_flu[1], omega_flu[2] * omega_flu[2])))
         self._tilt_since = self._held(self._tilt_since, tilt > p.crash_tilt_max_rad, t_s)
         self._rate_since = self._held(self._rate_since, rate > p.crash_rate_max_rps, t_s)
         self._lying_since = self._held(self._lying_since, tilt > p.arm_tilt_max_rad and v1 < self.still_speed_mps, t_s)
