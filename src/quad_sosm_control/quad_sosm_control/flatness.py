@@ -124,8 +124,9 @@ def body_rate_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, yaw_rad: float, yaw
     difference over ±``eps_s`` (truncation O(ε²): ~1e-7 rad/s on a 1 Hz circle; rounding ~1e-11).
     ``construction``: a key of ``CONSTRUCTIONS``."""
     att = CONSTRUCTIONS[construction]
-    qa, _ = att(tuple(a - eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)), yaw_rad - eps_s * yaw_rate_rps)
-    qb, _ = att(tuple(a + eps_s * j for a, j in zip(acc_cmd_enu, jerk_enu)), yaw_rad + eps_s * yaw_rate_rps)
+    (a0, a1, a2), (j0, j1, j2) = acc_cmd_enu, jerk_enu      # unrolled (issue 14), the same operations
+    qa, _ = att((a0 - eps_s * j0, a1 - eps_s * j1, a2 - eps_s * j2), yaw_rad - eps_s * yaw_rate_rps)
+    qb, _ = att((a0 + eps_s * j0, a1 + eps_s * j1, a2 + eps_s * j2), yaw_rad + eps_s * yaw_rate_rps)
     dq = qt.mul(qt.conj(qa), qb)
     if dq[0] < 0.0:
         dq = (-dq[0], -dq[1], -dq[2], -dq[3])
@@ -164,9 +165,12 @@ def body_acceleration_feedforward(acc_cmd_enu: Vec3, jerk_enu: Vec3, snap_enu: V
     log(q(−h)* q(0)) = −φ(−h), so their difference is φ(h) + φ(−h) = h² φ̈ + O(h⁴): a central second
     difference in the body frame of q(0). Truncation ~h²/12 of ω² relative (3e-6 on a 1 Hz circle),
     rounding ~1e-16/h² rad/s²."""
-    def q_at(t: float) -> Quat:
-        a = tuple(a0 + j * t + 0.5 * s * t * t for a0, j, s in zip(acc_cmd_enu, jerk_enu, snap_enu))
-        return CONSTRUCTIONS[construction](a, yaw_rad + yaw_rate_rps * t)[0]
+    att = CONSTRUCTIONS[construction]
+    (a0, a1, a2), (j0, j1, j2), (s0, s1, s2) = acc_cmd_enu, jerk_enu, snap_enu
+
+    def q_at(t: float) -> Quat:           # a0 + j t + ½ s t², unrolled (issue 14), the same operations
+        return att((a0 + j0 * t + 0.5 * s0 * t * t, a1 + j1 * t + 0.5 * s1 * t * t, a2 + j2 * t + 0.5 * s2 * t * t),
+                   yaw_rad + yaw_rate_rps * t)[0]
     qm, q0, qp = q_at(-h_s), q_at(0.0), q_at(h_s)
     fwd = _rotvec(qt.mul(qt.conj(q0), qp))
     bwd = _rotvec(qt.mul(qt.conj(qm), q0))

@@ -386,9 +386,9 @@ class Predictor:
         g = min(p.motor_lead_gain_max, 1.0 / (1.0 - math.exp(-dt_s / tau)))
         t0 = max(stamp_s, self._t_m)
         wm = self._motor_from(self.motor_at(t0), t0, stamp_s + self.effect_delay_s)
-        want = (thrust_n, *torque_flu)
-        u = tuple(m + g * (d - m) for m, d in zip(wm, want))
-        return u[0], (u[1], u[2], u[3])
+        t1, t2, t3 = torque_flu           # u = w_m + g (w − w_m), unrolled (issue 14)
+        return (wm[0] + g * (thrust_n - wm[0]),
+                (wm[1] + g * (t1 - wm[1]), wm[2] + g * (t2 - wm[2]), wm[3] + g * (t3 - wm[3])))
 
     def load(self, t_motor_s: float, motor: Wrench4, effects_s: list[float], commands: list[Wrench4],
              previous: tuple[State, float] | None = None, thrust_efficiency: float = 1.0,

@@ -96,7 +96,8 @@ class TrackingSosm:
 
     def short_way(self, q_ia: Quat, q_id: Quat) -> Quat:
         """q_d or −q_d, whichever keeps q0e = <q_d, q> on the current side of the hysteresis band."""
-        dot = sum(a * b for a, b in zip(q_id, q_ia)) * self._sign
+        # sum over a tuple (the same floats into sum() as the generator gave it; issue 14)
+        dot = sum((q_id[0] * q_ia[0], q_id[1] * q_ia[1], q_id[2] * q_ia[2], q_id[3] * q_ia[3])) * self._sign
         if dot < -self.params.short_way_hysteresis:
             self._sign = -self._sign
             self.flips += 1
@@ -138,7 +139,7 @@ class TrackingSosm:
                 wdot_flu = flatness.body_acceleration_feedforward(a_c, pt.jerk_enu, pt.snap_enu, pt.yaw_rad,
                                                                   pt.yaw_rate_rps, construction=p.attitude_construction)
             zb = qt.rotate(s.q_enu_flu, (0.0, 0.0, 1.0))
-            thrust = g.mass_kg * sum(a * b for a, b in zip(a_c, zb))
+            thrust = g.mass_kg * sum((a_c[0] * zb[0], a_c[1] * zb[1], a_c[2] * zb[2]))
             thrust = min(p.thrust_max_n, max(p.thrust_min_n, thrust))
         q_id = self.short_way(q_ia, frames.q_ia_from_q_enu_flu(q_d_enu))
         ref = Reference(meas.pos_i, q_id, frames.vec_a_from_flu(w_d_flu), False, target.segment)
