@@ -32,7 +32,6 @@ at the predicted instant (``lookahead_s``).
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -41,6 +40,7 @@ import numpy as np
 from quad_common.config import Validated, param
 
 from .control_api import State, Target, Wrench
+from .flatness import FlatPoint
 from .quaternion import Vec3
 
 Wrench4 = tuple[float, float, float, float]     # (T [N], τ_x, τ_y, τ_z [N·m] body FLU)
@@ -226,6 +226,65 @@ class Predictor:
                 n[3] * rx + n[4] * ry + n[5] * rz, n[6] * rx + n[7] * ry + n[8] * rz)
 
     def _rk4(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
+        """One RK4 step of ``_deriv``, fused: the same operations in the same order (bit-identical to
+        evaluating ``_deriv`` at x, x + h/2 k1, x + h/2 k2, x + h k3), without the per-stage lists and
+        zips, which were most of the prediction's cost (issue 14). Positions enter no derivative, so
+        the stages carry only velocity, attitude and rate; ``_deriv`` stays the readable reference
+        (test_predictor compares the two)."""
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = self._j
+        n0, n1, n2, n3, n4, n5, n6, n7, n8 = self._jinv
+        a = thrust / self.mass_kg
+        a2 = a * 2.0                      # _deriv's a * 2.0 * (...) is (a * 2.0) * (...)
+        grav = self.gravity_mps2
+        d0, d1, d2 = d
+        t0, t1, t2 = tau
+
+        def f(vx, vy, vz, w, i, j, k, ox, oy, oz):
+            # _deriv without the position part (its derivative is the velocity itself)
+            hx = m0 * ox + m1 * oy + m2 * oz
+            hy = m3 * ox + m4 * oy + m5 * oz
+            hz = m6 * ox + m7 * oy + m8 * oz
+            rx = t0 - (oy * hz - oz * hy)
+            ry = t1 - (oz * hx - ox * hz)
+            rz = t2 - (ox * hy - oy * hx)
+            return (a2 * (i * k + w * j) + d0, a2 * (j * k - w * i) + d1,
+                    a * (w * w - i * i - j * j + k * k) - grav + d2,
+                    -0.5 * (i * ox + j * oy + k * oz), 0.5 * (w * ox + j * oz - k * oy),
+                    0.5 * (w * oy + k * ox - i * oz), 0.5 * (w * oz + i * oy - j * ox),
+                    n0 * rx + n1 * ry + n2 * rz, n3 * rx + n4 * ry + n5 * rz, n6 * rx + n7 * ry + n8 * rz)
+
+        px, py, pz, vx, vy, vz, w, i, j, k, ox, oy, oz = x
+        hh = 0.5 * h                      # _rk4's 0.5 * h * b is (0.5 * h) * b
+        # stage derivatives as named locals (unpacked: no indexing): u = velocity, q = attitude, r = rate
+        ux1, uy1, uz1, qw1, qi1, qj1, qk1, rx1, ry1, rz1 = f(vx, vy, vz, w, i, j, k, ox, oy, oz)
+        vx2, vy2, vz2 = vx + hh * ux1, vy + hh * uy1, vz + hh * uz1
+        ux2, uy2, uz2, qw2, qi2, qj2, qk2, rx2, ry2, rz2 = f(
+            vx2, vy2, vz2, w + hh * qw1, i + hh * qi1, j + hh * qj1, k + hh * qk1,
+            ox + hh * rx1, oy + hh * ry1, oz + hh * rz1)
+        vx3, vy3, vz3 = vx + hh * ux2, vy + hh * uy2, vz + hh * uz2
+        ux3, uy3, uz3, qw3, qi3, qj3, qk3, rx3, ry3, rz3 = f(
+            vx3, vy3, vz3, w + hh * qw2, i + hh * qi2, j + hh * qj2, k + hh * qk2,
+            ox + hh * rx2, oy + hh * ry2, oz + hh * rz2)
+        vx4, vy4, vz4 = vx + h * ux3, vy + h * uy3, vz + h * uz3
+        ux4, uy4, uz4, qw4, qi4, qj4, qk4, rx4, ry4, rz4 = f(
+            vx4, vy4, vz4, w + h * qw3, i + h * qi3, j + h * qj3, k + h * qk3,
+            ox + h * rx3, oy + h * ry3, oz + h * rz3)
+        h6 = h / 6.0                      # h / 6.0 * (b + 2c + 2d + e), left to right
+        qw = w + h6 * (qw1 + 2.0 * qw2 + 2.0 * qw3 + qw4)
+        qi = i + h6 * (qi1 + 2.0 * qi2 + 2.0 * qi3 + qi4)
+        qj = j + h6 * (qj1 + 2.0 * qj2 + 2.0 * qj3 + qj4)
+        qk = k + h6 * (qk1 + 2.0 * qk2 + 2.0 * qk3 + qk4)
+        nq = math.sqrt(qw * qw + qi * qi + qj * qj + qk * qk)
+        return [px + h6 * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4), py + h6 * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
+                pz + h6 * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
+                vx + h6 * (ux1 + 2.0 * ux2 + 2.0 * ux3 + ux4), vy + h6 * (uy1 + 2.0 * uy2 + 2.0 * uy3 + uy4),
+                vz + h6 * (uz1 + 2.0 * uz2 + 2.0 * uz3 + uz4),
+                qw / nq, qi / nq, qj / nq, qk / nq,
+                ox + h6 * (rx1 + 2.0 * rx2 + 2.0 * rx3 + rx4), oy + h6 * (ry1 + 2.0 * ry2 + 2.0 * ry3 + ry4),
+                oz + h6 * (rz1 + 2.0 * rz2 + 2.0 * rz3 + rz4)]
+
+    def _rk4_reference(self, x: list[float], thrust: float, tau: Vec3, h: float, d: Vec3) -> list[float]:
+        """RK4 of ``_deriv`` as written before the fusion: the oracle of ``_rk4`` in test_predictor."""
         f = self._deriv
         k1 = f(x, thrust, tau, d)
         k2 = f([a + 0.5 * h * b for a, b in zip(x, k1)], thrust, tau, d)
@@ -250,11 +309,16 @@ class Predictor:
         i = self._active(t_s)
         d = self.disturbance_mps2
         eta = self.thrust_efficiency
+        eff, cmd, last = self._eff, self._cmd, len(self._eff) - 1
+        tau = self.params.motor_time_constant_s
+        k = 1.0 - math.exp(-h / tau) if tau > 0.0 else 1.0   # _lag's factor over h, the same every step
         for _ in range(n):
-            while i + 1 < len(self._eff) and self._eff[i + 1] <= t_s + 1e-12:
+            while i < last and eff[i + 1] <= t_s + 1e-12:
                 i += 1
-            if i >= 0:
-                w = self._lag(w, self._cmd[i], h)
+            if i >= 0:                        # _lag(w, cmd[i], h), inlined
+                u = cmd[i]
+                w = u if tau <= 0.0 else (w[0] + (u[0] - w[0]) * k, w[1] + (u[1] - w[1]) * k,
+                                          w[2] + (u[2] - w[2]) * k, w[3] + (u[3] - w[3]) * k)
             t_s += h
             thrust = eta * w[0] if w[0] > 0.0 else 0.0
             if on_ground:
@@ -322,9 +386,9 @@ class Predictor:
         g = min(p.motor_lead_gain_max, 1.0 / (1.0 - math.exp(-dt_s / tau)))
         t0 = max(stamp_s, self._t_m)
         wm = self._motor_from(self.motor_at(t0), t0, stamp_s + self.effect_delay_s)
-        want = (thrust_n, *torque_flu)
-        u = tuple(m + g * (d - m) for m, d in zip(wm, want))
-        return u[0], (u[1], u[2], u[3])
+        t1, t2, t3 = torque_flu           # u = w_m + g (w − w_m), unrolled (issue 14)
+        return (wm[0] + g * (thrust_n - wm[0]),
+                (wm[1] + g * (t1 - wm[1]), wm[2] + g * (t2 - wm[2]), wm[3] + g * (t3 - wm[3])))
 
     def load(self, t_motor_s: float, motor: Wrench4, effects_s: list[float], commands: list[Wrench4],
              previous: tuple[State, float] | None = None, thrust_efficiency: float = 1.0,
@@ -366,9 +430,10 @@ class Compensated:
         s_pred = pred.predict(s, stamp_s, dt_s)
         d = pred.disturbance_mps2
         if target.attitude is None and d != (0.0, 0.0, 0.0):
-            pt = target.point
-            target = dataclasses.replace(target, point=dataclasses.replace(
-                pt, acc_enu=(pt.acc_enu[0] - d[0], pt.acc_enu[1] - d[1], pt.acc_enu[2] - d[2])))
+            pt = target.point          # built directly: dataclasses.replace costs ~10 µs a pose (issue 14)
+            target = Target(FlatPoint(pt.pos_enu, pt.vel_enu, (pt.acc_enu[0] - d[0], pt.acc_enu[1] - d[1],
+                                                              pt.acc_enu[2] - d[2]), pt.jerk_enu, pt.yaw_rad,
+                                      pt.yaw_rate_rps, pt.snap_enu), target.attitude, target.segment)
         w = self.inner.step(s_pred, target, dt_s)
         thrust, torque = pred.lead(w.thrust_n / pred.thrust_efficiency, w.torque_flu, stamp_s, dt_s)
         return Wrench(thrust, torque, w.q_d_enu_flu, w.info)
