@@ -47,11 +47,17 @@ class HotPath:
     the thread and the exception is kept (``error``) and re-raised by ``stop``: a failure is not silent.
     """
 
-    def __init__(self, node: Node, lock, name: str = "hot_path"):
+    def __init__(self, node: Node, lock, name: str = "hot_path", threaded: bool = True):
+        """``threaded=False``: no thread; the subscriptions are the main executor's, and a message on any
+        of them runs the same pass (every subscription's queue, in order) in its callback. For lockstep
+        flights (use_sim_time): each sample wakes the node twice there (its /clock on the main executor,
+        the pose), and two threads trading the GIL cost the lockstep ~6 ms a pose (measured: a recorded
+        mission at 1.0 simulated s per wall s threaded, 2.3 with the executor; 2026-12-22, load 2-3)."""
         self.node = node
         self.lock = lock
         self.name = name
-        self.group = NeverExecuted()
+        self.threaded = threaded
+        self.group = NeverExecuted() if threaded else None
         self._entries: list[tuple[object, Callable[[Batch], None]]] = []
         self._stop_gc: GuardCondition | None = None
         self._sigint_gc: SignalHandlerGuardCondition | None = None
@@ -64,6 +70,12 @@ class HotPath:
     def subscribe(self, msg_type, topic: str, qos, handler: Callable[[Batch], None], **kw):
         if self._thread is not None:
             raise RuntimeError(f"{self.name}: subscribe({topic}) after start")
+        if not self.threaded:
+            k = len(self._entries)
+            sub = self.node.create_subscription(msg_type, topic, lambda msg, info: self._pass((k, (msg, info))),
+                                                qos, **kw)
+            self._entries.append((sub, handler))
+            return sub
         sub = self.node.create_subscription(msg_type, topic, _never_called, qos, callback_group=self.group, **kw)
         # The QoS-event handlers (a waitable each) would share the hidden group: the main executor serves them.
         default = self.node.default_callback_group
@@ -77,7 +89,22 @@ class HotPath:
     def subscriptions(self) -> list:
         return [s for s, _ in self._entries]
 
+    def _pass(self, first) -> None:
+        """The unthreaded wake-up: the message in hand first in its subscription's batch, then every queue."""
+        self.wakes += 1
+        for k, (sub, handler) in enumerate(self._entries):
+            batch = [first[1]] if k == first[0] else []
+            with sub.handle:
+                while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                    batch.append(m)
+            if batch:
+                with self.lock:
+                    handler(batch)
+
     def start(self) -> None:
+        if not self.threaded:
+            self.thread_id = threading.get_ident()      # the executor's thread
+            return
         if self._thread is not None:
             raise RuntimeError(f"{self.name}: started twice")
         context = self.node.context
@@ -116,6 +143,11 @@ class HotPath:
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def serving(self) -> bool:
+        """The mocap inputs are being served: by the thread, or (unthreaded) by the executor."""
+        return self.running or (not self.threaded and self.error is None)
 
     def _run(self) -> None:
         self.thread_id = threading.get_ident()

@@ -92,7 +92,8 @@ class ControllerNode(Node):
         # waits on them, so a pose does not pay its wait-set rebuild (~130 us) before the command goes out.
         # Pose first, then twist, at each wake-up: the twist of the pose's sample, arriving ~50 us behind it
         # while the pose is handled, is taken in the same wake-up (the command waits for the pair).
-        self.hot = HotPath(self, self._lock, "mocap_hot_path")
+        # In lockstep (use_sim_time) the executor serves them, the same pass (HotPath's threaded=False).
+        self.hot = HotPath(self, self._lock, "mocap_hot_path", threaded=not self._sim_time)
         self._sub_pose = self.hot.subscribe(PoseStamped, f"{base}/pose", MOCAP_QOS, self._poses)
         self._sub_twist = None
         if p.input.velocity_source in ("twist", "auto"):
