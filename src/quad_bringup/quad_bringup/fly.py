@@ -40,20 +40,19 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
     return env, lz
 
 
-# CPU priority (niceness) of the nodes in real time: the chain that closes the loop (the sim as the world,
-# controller, bridge, link) asks for priority where the host allows it (root or CAP_SYS_NICE), and the
-# recorder yields to it: it has queues, the chain has deadlines (PX4 runs its logger at a low priority for
-# the same reason). Lockstep flights keep the default (docs/design.md, "CPU priority": niced either way,
-# something outside the lockstep loop fell behind on a busy host).
-REALTIME_NICE = -10
-RECORDER_NICE = 10
+# CPU scheduling of the nodes in real time (processes.py): the chain that closes the loop (the sim as the
+# world, controller, bridge, link) runs SCHED_FIFO where the host allows it, and the recorder yields to it:
+# it has queues, the chain has deadlines (PX4 runs its logger at a low priority for the same reason).
+# Lockstep flights keep the default (docs/design.md, "CPU priority": niced either way, something outside
+# the lockstep loop fell behind on a busy host).
+REALTIME, RECORDER = "realtime", "background"
 
 
 def node_specs(sim_files, ctrl_files, lockstep: bool, ctrl_overrides=None, sim_overrides=None):
     ctrl_params = {"use_sim_time": "true" if lockstep else "false", **(ctrl_overrides or {})}
-    nice = 0 if lockstep else REALTIME_NICE
-    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), nice=nice),
-            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, nice=nice)]
+    sched = "normal" if lockstep else REALTIME
+    return [NodeSpec("quad_sim", "quad_sim", list(sim_files), dict(sim_overrides or {}), sched=sched),
+            NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files), ctrl_params, sched=sched)]
 
 
 def free_udp_port() -> int:
@@ -104,14 +103,14 @@ def start_hil(group: ProcessGroup, out: Path, hil: HilSpec, key_file: Path) -> t
             pa, pb = free_udp_port(), free_udp_port()
             group.start_argv("shaper", [executable("quad_link_shaper"), "udp", "--a-port", str(pa), "--b-port", str(pb),
                                         "--b-remote", f"127.0.0.1:{p_stage}", "--ready-file", str(ready), *shaper_args],
-                             nice=REALTIME_NICE)
+                             sched=REALTIME)
             bridge["link.udp_remote"] = f"127.0.0.1:{pa}"
         else:
             bridge["link.udp_remote"] = f"127.0.0.1:{p_stage}"
     else:
         a, b = out / "tty_bridge", out / "tty_vehicle"
         group.start_argv("shaper", [executable("quad_link_shaper"), "pty", "--link-a", str(a), "--link-b", str(b),
-                                    "--ready-file", str(ready), *shaper_args], nice=REALTIME_NICE)
+                                    "--ready-file", str(ready), *shaper_args], sched=REALTIME)
         bridge.update({"link.transport": "serial", "link.serial_device": str(a), "link.baud": str(hil.baud)})
         stage.update({"stage_link.transport": "serial", "stage_link.serial_device": str(b),
                       "stage_link.baud": str(hil.baud)})
@@ -187,7 +186,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if record:      # first, so that it sees the other nodes' topics appear
             group.start(NodeSpec("recorder", "quad_recorder", recorder_files,
                                  {"bag_path": str(bag_dir), "use_sim_time": "true" if lockstep else "false",
-                                  **(recorder_overrides or {})}, nice=0 if lockstep else RECORDER_NICE))
+                                  **(recorder_overrides or {})}, sched="normal" if lockstep else RECORDER))
         if hil is not None:
             bridge_over, stage_over = start_hil(group, out, hil, key_file)
             sim_overrides.update(stage_over)
@@ -195,7 +194,7 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         for spec in node_specs(sim_files, ctrl_files, lockstep, ctrl_overrides, sim_overrides):
             group.start(spec)
         if hil is not None:
-            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over, nice=REALTIME_NICE))
+            group.start(NodeSpec("quad_bridge", "quad_bridge", bridge_files, bridge_over, sched=REALTIME))
         from .bringup_node import MissionNode, ros_init   # after the environment is set: the domain is read at init
         ros_init()
         ros_started = True
@@ -210,6 +209,10 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         if why:
             mission.failed = why
         else:
+            if not lockstep:
+                applied = group.promote_realtime(this_process="mission client")
+                if progress:
+                    _say("[fly] scheduling: " + ", ".join(f"{n} {a}" for n, a in applied.items()))
             flying = []
 
             def report(t, phase):
@@ -261,7 +264,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
     sim_t = s["duration_s"] if s["phases"] else 0.0
     s.update(time_base=f"s after the arm request, t0_s on the {'simulated clock (/clock)' if lockstep else 'ROS clock'}",
              wall_s=wall, sim_s_per_wall_s=(sim_t / wall if wall > 0 else 0.0), ros_domain_id=int(env["ROS_DOMAIN_ID"]),
-             sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()}, **extra)
+             sim_mode=sim_p.mode, hil=(hil.__dict__ if hil is not None else None), exit_codes={n: p.returncode for n, p in group.procs.items()},
+             scheduling=dict(group.applied), **extra)
     s["plots"] = _plots(out, bag_dir if record else None, rec, s)
     (out / "summary.json").write_text(json.dumps(s, indent=2, default=str) + "\n")
     with open(out / "recording.json", "w") as f:

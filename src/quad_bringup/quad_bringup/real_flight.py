@@ -56,13 +56,14 @@ def real_env(domain_id: int | None):
 
 def node_specs(out: Path, rigid_body: str, serial_port: str, key_file: Path, ctrl_files, bridge_files,
                recorder_files) -> list[NodeSpec]:
-    return [NodeSpec("recorder", "quad_recorder", list(recorder_files), {"bag_path": str(out / "bag")}),
+    return [NodeSpec("recorder", "quad_recorder", list(recorder_files), {"bag_path": str(out / "bag")},
+                     sched="background"),
             NodeSpec("quad_bridge", "quad_bridge", list(bridge_files),
                      {"link.transport": "serial", "link.serial_device": serial_port, "link.key_file": str(key_file),
-                      "link.require_signed": "true"}),
+                      "link.require_signed": "true"}, sched="realtime"),
             NodeSpec("sosm_controller", "sosm_controller", list(ctrl_files),
                      {"rigid_body": rigid_body, "safety.require_vehicle_link": "true",
-                      "safety.require_preflight": "true"})]
+                      "safety.require_preflight": "true"}, sched="realtime")]
 
 
 def evaluate(view: dict, rate_hz: float, rows: list[dict] | None, p: FlightParams, arm_checks) -> list[dict]:
@@ -106,7 +107,8 @@ def report_text(rep: dict) -> str:
               f"{v.get('battery_v')} V, killed {v.get('killed')}",
               f"link: RTT median {rep['link'].get('rtt_median_s')} s, p95 {rep['link'].get('rtt_p95_s')} s, loss "
               f"{rep['link'].get('timesync_loss')}, one way {rep['link'].get('link_latency_s')} s",
-              f"fence: {rep['fence']}"]
+              f"fence: {rep['fence']}",
+              "scheduling: " + ", ".join(f"{n} {a}" for n, a in (rep.get("scheduling") or {}).items())]
     for r in rep["rows"]:
         mark = "  .. " if r.get("informational") else ("  ok " if r["ok"] else "  FAIL")
         lines.append(f"{mark} {r['name']:<22} {r['detail']}")
@@ -188,8 +190,9 @@ def flight(out: Path, rigid_body: str, serial_port: str, key_file: Path, ctrl_fi
         fence = {"arena_min_enu_m": list(s.arena_min_enu_m), "arena_max_enu_m": list(s.arena_max_enu_m),
                  "land_margin_m": s.fence_land_margin_m, "off_margin_m": s.fence_off_margin_m}
         files = [Path(f) for f in (*ctrl_files, *bridge_files, *recorder_files)]
+        node.spin_for(1.0)                  # the nodes' threads up before they are made SCHED_FIFO
         info = {"rigid_body": rigid_body, "serial_port": serial_port, "ros_domain_id": lz.domain,
-                "key_file": str(key_file)}
+                "key_file": str(key_file), "scheduling": group.promote_realtime(this_process="operator")}
         rep = preflight(node, out, flight_params, files, info, fence, say)
         print(report_text(rep), flush=True)
         dead = group.dead()
