@@ -93,16 +93,20 @@ class RecorderNode(Node):
         /clock message (lockstep) and every take_period_s of wall time (a flight without /clock)."""
         now_ns = self.get_clock().now().nanoseconds
         for topic in sorted(self._subs, key=lambda t: t != "/clock"):
-            sub = self._subs[topic]
-            while True:
-                try:
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, True)
-                except InvalidHandle:    # destroyed under us (shutdown)
-                    break
-                if got is None:
-                    break
-                self._write(topic, now_ns, got[0])
+            self._drain(topic, now_ns)
+
+    def _drain(self, topic: str, now_ns: int) -> None:
+        """Every message the topic's queue holds now, raw, in order, with the log time ``now_ns``."""
+        sub = self._subs[topic]
+        while True:
+            try:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, True)
+            except InvalidHandle:        # destroyed under us (shutdown)
+                return
+            if got is None:
+                return
+            self._write(topic, now_ns, got[0])
 
     def _on_message(self, topic: str, data) -> None:
         """One message from the executor, then the rest of that topic's backlog taken here: the executor
@@ -114,18 +118,9 @@ class RecorderNode(Node):
         if self._passive is not None and topic == "/clock":
             self._take_all()             # lockstep: one pass per simulated step, not a wake-up per message
             return
-        sub = self._subs.get(topic)
-        if sub is None or topic == "/clock":
+        if topic not in self._subs or topic == "/clock":
             return      # /clock one at a time: ~/progress must not run ahead of the other topics' backlog
-        while True:
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, True)
-            except InvalidHandle:        # destroyed under us (shutdown)
-                return
-            if got is None:
-                return
-            self._write(topic, now_ns, got[0])
+        self._drain(topic, now_ns)
 
     def _write(self, topic: str, now_ns: int, data) -> None:
         self.rec.on_message(topic, now_ns, data)
