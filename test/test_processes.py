@@ -36,23 +36,19 @@ def group(tmp_path):
     g.stop_all(grace_s=1.0)
 
 
-def test_realtime_is_niced_at_start_then_fifo_on_every_thread_including_later_ones(group, monkeypatch):
+def test_realtime_is_niced_and_its_python_stays_time_sharing(group, monkeypatch):
+    """A realtime process without DDS threads: nice -10, and promotion leaves its threads' class alone
+    (the whole chain at SCHED_FIFO was dropped: processes.py)."""
     monkeypatch.delenv("QUAD_REALTIME_SCHED", raising=False)
     p = group.start_argv("child", [sys.executable, "-c", CHILD], sched="realtime")
     assert os.getpriority(os.PRIO_PROCESS, p.pid) == -10 or group.applied["child"].startswith("nice 0")
     applied = group.promote_realtime()
-    if not _fifo_allowed():
-        assert "refused" in applied["child"]
-        return
-    assert applied == {"child": f"SCHED_FIFO {REALTIME_FIFO_PRIORITY}"}
     deadline = time.monotonic() + 60.0
     while len(_threads(p.pid)) < 2 and time.monotonic() < deadline:     # the thread started after promotion
         time.sleep(0.05)
-    tids = _threads(p.pid)
-    assert len(tids) == 2
-    for tid in tids:
-        assert os.sched_getscheduler(tid) == os.SCHED_FIFO
-        assert os.sched_getparam(tid).sched_priority == REALTIME_FIFO_PRIORITY
+    for tid in _threads(p.pid):
+        assert os.sched_getscheduler(tid) == os.SCHED_OTHER
+    assert "SCHED_FIFO 10" not in applied["child"]            # no DDS threads: nothing promoted
 
 
 def test_quad_realtime_sched_nice_keeps_the_niceness(group, monkeypatch):

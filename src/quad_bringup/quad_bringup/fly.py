@@ -41,8 +41,8 @@ def ros_env(domain_id: int | None, purpose: str = "quadfly fly"):
 
 
 # CPU scheduling of the nodes in real time (processes.py): the chain that closes the loop (the sim as the
-# world, controller, bridge, link) runs SCHED_FIFO where the host allows it, and the recorder yields to it:
-# it has queues, the chain has deadlines (PX4 runs its logger at a low priority for the same reason).
+# world, controller, bridge, link) at nice -10, the recorder at +10: it has queues, the chain has deadlines
+# (PX4 runs its logger at a low priority for the same reason); every participant's DDS threads SCHED_FIFO.
 # Lockstep flights keep the default (docs/design.md, "CPU priority": niced either way, something outside
 # the lockstep loop fell behind on a busy host).
 REALTIME, RECORDER = "realtime", "background"

@@ -8,15 +8,14 @@ process is left behind, whatever happened.
 A node's ``sched`` sets its CPU scheduling (docs/design.md, "CPU priority"):
 
 - ``realtime`` (the chain that closes a real-time loop: controller, bridge, link, the HIL sim):
-  nice -10 at start; then, once the nodes are up (``ProcessGroup.promote_realtime``: a starting
-  interpreter at SCHED_FIFO would hold both cores of a small host for its imports), SCHED_FIFO at
-  ``REALTIME_FIFO_PRIORITY`` on every thread of the process (threads it starts later inherit it), so
-  that no ordinary process on the host delays its wake-ups or preempts the DDS thread that holds a lock
-  the loop waits for. Where the host refuses (no root, CAP_SYS_NICE or RLIMIT_RTPRIO) it stays at nice
-  -10, or 0 where even that is refused. What was applied is kept in ``ProcessGroup.applied``.
-  The DDS threads of the flight's other processes (recorder, mission client, operator console) are
-  made SCHED_FIFO too (``promote_realtime``). ``QUAD_REALTIME_SCHED=nice`` in the environment keeps
-  everything at its niceness (a host where a real-time class is not wanted).
+  nice -10 (0 where the host refuses a negative niceness). Once the nodes are up,
+  ``ProcessGroup.promote_realtime`` makes the DDS threads of every process of the group (and of the
+  calling process) SCHED_FIFO at ``REALTIME_FIFO_PRIORITY``, so that no ordinary process preempts a DDS
+  thread holding a shared-memory port lock that the loop waits for. The nodes' Python threads stay in
+  the time-sharing class: the whole chain at SCHED_FIFO was tried and dropped (beside a second suite
+  18-32 % of the controller's poses were superseded in a burst, against 2.5 % at nice -10, and HIL
+  take-offs failed on a 0.11 s mocap gap; equal FIFO priorities do not preempt each other on wake-up).
+  What was applied is kept in ``ProcessGroup.applied``.
 - ``background`` (the recorder: queues, no deadline): nice +10 (no privilege needed).
 - ``normal``: left as it is.
 
@@ -109,19 +108,23 @@ def _comm(pid: int, tid: int) -> str:
         return ""
 
 
-def set_realtime(pid: int, priority: int = REALTIME_FIFO_PRIORITY, thread_prefix: str = "") -> bool:
+def set_realtime(pid: int, priority: int = REALTIME_FIFO_PRIORITY, thread_prefix: str = "") -> int | None:
     """SCHED_FIFO on every thread the process has now whose name starts with ``thread_prefix`` (Linux
     schedules threads: sched_setscheduler takes a thread id); threads started later inherit the policy of
-    the thread that starts them. False if refused or unsupported."""
+    the thread that starts them. The number of threads set; None if refused or unsupported."""
     if not hasattr(os, "sched_setscheduler"):
-        return False
+        return None
+    n = 0
     try:
         for tid in _threads(pid):
             if not thread_prefix or _comm(pid, tid).startswith(thread_prefix):
                 os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-        return True
+                n += 1
+    except ProcessLookupError:      # a thread (or the process) ended meanwhile
+        return n
     except (OSError, ValueError):
-        return False
+        return None
+    return n
 
 
 # Fast DDS names its threads dds.<role>[.<port>] (dds.shm.7411, dds.udp.7412, dds.ev.0, dds.asyn.0.0, ...).
@@ -165,12 +168,12 @@ class ProcessGroup:
             self._realtime.append(name)
 
     def promote_realtime(self, this_process: str | None = None) -> dict[str, str]:
-        """SCHED_FIFO for the running realtime processes (call once they are up: their threads exist),
-        and for the DDS threads of every other process of the group and, named ``this_process``, of the
-        calling process (the mission client, the operator's console): Fast DDS's shared-memory transport
-        locks a receiver's port across processes, so a real-time node publishing to a recorder or a
-        mission client waits whenever that receiver's DDS thread was preempted holding the lock
-        (docs/design.md, "CPU priority"); their Python keeps its class. The scheduling each has now."""
+        """SCHED_FIFO for the DDS threads of every running process of the group (call once they are up:
+        their threads exist) and, named ``this_process``, of the calling process (the mission client, the
+        operator's console): Fast DDS's shared-memory transport locks a receiver's port across processes,
+        so a real-time node publishing to a recorder or a mission client waited whenever that receiver's
+        DDS thread was preempted holding the lock (docs/design.md, "CPU priority"). Python threads keep
+        their class (a realtime node's: nice -10). The scheduling each has now."""
         fifo = os.environ.get("QUAD_REALTIME_SCHED", "fifo")
         if fifo not in ("fifo", "nice"):
             raise ValueError(f"QUAD_REALTIME_SCHED must be 'fifo' or 'nice', got {fifo!r}")
@@ -179,13 +182,11 @@ class ProcessGroup:
         for name, p in self.procs.items():
             if p.poll() is not None:
                 continue
-            if name in self._realtime:
-                if set_realtime(p.pid):
-                    self.applied[name] = f"SCHED_FIFO {REALTIME_FIFO_PRIORITY}"
-                elif not self.applied[name].endswith("refused)"):
-                    self.applied[name] += " (SCHED_FIFO refused)"
-            elif set_realtime(p.pid, thread_prefix=DDS_THREADS):
+            n = set_realtime(p.pid, thread_prefix=DDS_THREADS)
+            if n:
                 self.applied[name] = self.applied[name].split(";")[0] + f"; its DDS threads SCHED_FIFO {REALTIME_FIFO_PRIORITY}"
+            elif n is None and not self.applied[name].endswith("refused)"):
+                self.applied[name] += " (SCHED_FIFO refused)"
         if this_process is not None and set_realtime(os.getpid(), thread_prefix=DDS_THREADS):
             self.applied[this_process] = f"its DDS threads SCHED_FIFO {REALTIME_FIFO_PRIORITY}"
         return {n: a for n, a in self.applied.items() if n in self._realtime or "SCHED_FIFO" in a}
