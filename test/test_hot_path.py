@@ -1,4 +1,5 @@
-"""The controller's mocap hot path (docs/design.md, "The mocap hot path"): the pose and twist are served by
+"""The controller's mocap hot path (docs/design.md, "The mocap hot path"), switched on as it is for measuring
+(QUAD_SOSM_MOCAP_THREAD=1; off by default): the pose and twist are served by
 a thread of their own (quad_common.hot_path), never by the main executor; a pose yields a command from that
 thread; SIGINT/SIGTERM end the node with the thread running. Each case in a child process (its own rclpy
 context and domain). No timing assertion: the waits are generous bounds for a loaded host, not figures."""
@@ -88,7 +89,8 @@ rclpy.try_shutdown()
 
 def test_the_hot_path_serves_the_mocap_and_the_main_executor_never_sees_it():
     argv = [sys.executable, "-c", CODE, "--ros-args"] + [a for f in FILES for a in ("--params-file", str(f))]
-    out = subprocess.run(argv, env=ros_env(new_domain_id()), capture_output=True, text=True, timeout=150)
+    out = subprocess.run(argv, env=dict(ros_env(new_domain_id()), QUAD_SOSM_MOCAP_THREAD="1"), capture_output=True,
+                         text=True, timeout=150)
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout.strip().splitlines()[-1])
     # The executor waits on the setpoints and the vehicle state, not on the mocap inputs ...
@@ -111,7 +113,8 @@ def test_a_signal_ends_the_controller_with_its_hot_path_running(sig):
     domain = new_domain_id()
     p = subprocess.Popen([executable("sosm_controller"), "--ros-args"]
                          + [a for f in FILES for a in ("--params-file", str(f))],
-                         env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         env=dict(ros_env(domain), QUAD_SOSM_MOCAP_THREAD="1"), stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
     try:
         # Up once it logged its start line (the hot path starts at the end of the constructor).
         end = time.monotonic() + 90

@@ -92,8 +92,14 @@ class ControllerNode(Node):
         # waits on them, so a pose does not pay its wait-set rebuild (~130 us) before the command goes out.
         # Pose first, then twist, at each wake-up: the twist of the pose's sample, arriving ~50 us behind it
         # while the pose is handled, is taken in the same wake-up (the command waits for the pair).
-        # In lockstep (use_sim_time) the executor serves them, the same pass (HotPath's threaded=False).
-        self.hot = HotPath(self, self._lock, "mocap_hot_path", threaded=not self._sim_time)
+        # Off by default (the executor serves them, the same pass: HotPath's threaded=False). Threaded, the
+        # pose -> command p50 fell 1.38 -> 1.09 ms on a quiet host, but in HIL flights 2-18 % of the poses
+        # (32 % in a failed flight beside a second suite) came in batches and were superseded, against 0.04-0.1 %
+        # through the executor, and beside a second suite HIL flights failed on 0.1 s mocap gaps that no node's loop
+        # health showed (docs/benchmarks.md, "The mocap hot path"). In lockstep it cost ~6 ms a pose.
+        # QUAD_SOSM_MOCAP_THREAD=1 turns it on in real time, for measuring (quadfly bench ros --probe).
+        threaded = os.environ.get("QUAD_SOSM_MOCAP_THREAD", "0") == "1" and not self._sim_time
+        self.hot = HotPath(self, self._lock, "mocap_hot_path", threaded=threaded)
         self._sub_pose = self.hot.subscribe(PoseStamped, f"{base}/pose", MOCAP_QOS, self._poses)
         self._sub_twist = None
         if p.input.velocity_source in ("twist", "auto"):
