@@ -104,5 +104,6 @@ def test_the_dds_threads_of_a_non_realtime_participant_are_promoted_its_python_i
     assert dds, names
     for tid in dds:
         assert os.sched_getscheduler(tid) == os.SCHED_FIFO, names[tid]
+        assert os.sched_getparam(tid).sched_priority == REALTIME_FIFO_PRIORITY
     assert os.sched_getscheduler(rec.pid) == os.SCHED_OTHER          # its Python main thread
     assert os.getpriority(os.PRIO_PROCESS, rec.pid) == 10
