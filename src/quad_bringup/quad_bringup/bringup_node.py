@@ -228,6 +228,9 @@ class MissionNode(Node):
         vehicle_state received", while this node had one)."""
         super().__init__("quadfly_mission", parameter_overrides=[Parameter("use_sim_time", value=use_sim_time)])
         self.mission = mission
+        self._twist_topic = f"/vrpn_mocap/{rigid_body}/twist"
+        self._controller_name = controller_node
+        self._controller_diag = f"{controller_node}: flight"
         self.clients_ = {n: self.create_client(Trigger, n) for n in SERVICES}
         self.pub_pose = self.create_publisher(PoseStamped, "command_pose", 10)
         self.pub_traj = self.create_publisher(MultiDOFJointTrajectory, "command_trajectory", 10)
@@ -362,13 +365,29 @@ class MissionNode(Node):
             # with two flights and another suite on 2 cores: a waypoint never flown)
             if (self.state != "UNKNOWN" and all(c.service_is_ready() for c in self.clients_.values())
                     and self.pub_pose.get_subscription_count() > 0 and self.pub_traj.get_subscription_count() > 0
-                    and not self.recorder_missing(recorder_topics)):
+                    and not self.recorder_missing(recorder_topics) and self._twists_reach_controller()):
                 return None
         missing = [n for n, c in self.clients_.items() if not c.service_is_ready()]
         missing += [t for t, p in (("command_pose", self.pub_pose), ("command_trajectory", self.pub_traj))
                     if p.get_subscription_count() == 0]
         return f"controller not ready after {timeout_s} s (services or topics missing: {missing or 'none'}, " \
                f"flight state {self.state}, recorder lacks {self.recorder_missing(recorder_topics) or 'nothing'})"
+
+    def _twists_reach_controller(self) -> bool:
+        """Where the motion capture streams twists, the controller has taken one (its /diagnostics): with
+        velocity_source auto it decides between twists and pose differences while disarmed, and under load
+        the sim's twist publisher (created at its first sample, as vrpn_mocap does) matched the controller
+        only after the mission had armed it (seen: a 120 Hz server flown on pose differences)."""
+        if self.last_mocap_rx == -math.inf:
+            return False                       # mocap not flowing yet: a twist publisher may still come
+        if self.count_publishers(self._twist_topic) == 0:
+            return True                        # a server without velocities
+        if not any(i.node_name == self._controller_name for i in self.get_subscriptions_info_by_topic(self._twist_topic)):
+            return True                        # a controller on pose differences only
+        try:
+            return int(self.diagnostics.get(self._controller_diag, {}).get("twists", "0")) > 0
+        except ValueError:
+            return False
 
     def execute(self, a: Action, now_s: float) -> None:
         """Setpoints are stamped ``now_s``, the moment the mission began their phase (a trajectory starts
