@@ -1,6 +1,6 @@
 """The controller's mocap hot path (docs/design.md, "The mocap hot path"), switched on as it is for measuring
 (QUAD_SOSM_MOCAP_THREAD=1; off by default): the pose and twist are served by
-a thread of their own (quad_common.hot_path), never by the main executor; a pose yields a command from that
+a thread of their own (quad_common.hot_path_node), never by the main executor; a pose yields a command from that
 thread; SIGINT/SIGTERM end the node cleanly (as it runs by default). Each case in a child process (its own rclpy
 context and domain). No timing assertion: the waits are generous bounds for a loaded host, not figures."""
 from __future__ import annotations
@@ -144,7 +144,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
-from quad_common.hot_path import HotPath
+from quad_common.hot_path_node import HotPath
 rclpy.init()
 n = Node("hot_path_generic")
 got, out = [], {}

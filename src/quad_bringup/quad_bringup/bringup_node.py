@@ -28,7 +28,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from quad_common.hot_path import HotPath
+from quad_common.hot_path_node import HotPath
 from quad_common.ros_node import (LATCHED_QOS, MOCAP_QOS, NeverExecuted, latched_qos, quiet_subscription, set_stamp,
                                   stamp_to_s)
 

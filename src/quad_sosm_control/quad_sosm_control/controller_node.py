@@ -43,7 +43,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from quad_common.hot_path import HotPath
+from quad_common.hot_path_node import HotPath
 from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
                                    quiet_publisher, quiet_subscription, run_node, set_stamp, stamp_to_s)
 from quad_common.stalls import StallMeter
@@ -55,12 +55,11 @@ from .mocap_input import PoseIn, TwistIn
 from .request_log import Request
 from .safety import ARM_CHECKS, VehicleState
 
-# GIL hand-off [s] (sys.setswitchinterval): how long the hot-path thread, woken by a pose, may wait for
-# the GIL while the main thread runs Python (its executor rebuilding a wait set, a service). Kept at
-# CPython's default, 5 ms: 0.5 ms was measured and bought nothing on the shared 2-core host (4 interleaved
-# runs, load 15-29: p50 9.0 ms with 0.5 ms, 6.0 ms with 5 ms; docs/benchmarks.md, "Where the node path's
-# time goes"). The environment variable QUAD_SOSM_SWITCH_INTERVAL_S overrides it (for that measurement).
-SWITCH_INTERVAL_S = 0.005
+# GIL hand-off (sys.setswitchinterval): with the hot-path thread on, how long it may wait for the GIL
+# while the main thread runs Python. Left at CPython's 5 ms: 0.5 ms was measured and bought nothing on
+# the shared 2-core host (4 interleaved runs, load 15-29: p50 9.0 ms with 0.5 ms, 6.0 ms with 5 ms;
+# docs/benchmarks.md, "Where the node path's time goes"). QUAD_SOSM_SWITCH_INTERVAL_S [s] sets it, for
+# that measurement only.
 
 READ_ONLY = ("rigid_body", "watchdog_period_s", "diagnostics_period_s", "publish_internal_signals",
              "input.world_frame_id", "input.velocity_source",
@@ -88,7 +87,7 @@ class ControllerNode(Node):
         # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
         # time (monotonic in lockstep); otherwise the steady clock, which NTP cannot step.
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
-        # The mocap inputs on their own thread and wait set (quad_common.hot_path): the main executor never
+        # The mocap inputs on their own thread and wait set (quad_common.hot_path_node): the main executor never
         # waits on them, so a pose does not pay its wait-set rebuild (~130 us) before the command goes out.
         # Pose first, then twist, at each wake-up: the twist of the pose's sample, arriving ~50 us behind it
         # while the pose is handled, is taken in the same wake-up (the command waits for the pair).
@@ -416,7 +415,8 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    sys.setswitchinterval(float(os.environ.get("QUAD_SOSM_SWITCH_INTERVAL_S", SWITCH_INTERVAL_S)))
+    if "QUAD_SOSM_SWITCH_INTERVAL_S" in os.environ:     # for measuring only (above)
+        sys.setswitchinterval(float(os.environ["QUAD_SOSM_SWITCH_INTERVAL_S"]))
     return run_node(ControllerNode, "sosm_controller", args, params_cls=ControllerParams)
 
 

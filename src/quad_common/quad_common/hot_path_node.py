@@ -89,11 +89,13 @@ class HotPath:
     def subscriptions(self) -> list:
         return [s for s, _ in self._entries]
 
-    def _pass(self, first) -> None:
-        """The unthreaded wake-up: the message in hand first in its subscription's batch, then every queue."""
+    def _pass(self, first=None) -> None:
+        """One wake-up, threaded or not: every subscription's queue in the order they were added, each batch
+        to its handler under the lock; unthreaded, ``first`` is the executor's message in hand, (index of its
+        subscription, (msg, info)), first in that subscription's batch."""
         self.wakes += 1
         for k, (sub, handler) in enumerate(self._entries):
-            batch = [first[1]] if k == first[0] else []
+            batch = [first[1]] if first is not None and k == first[0] else []
             with sub.handle:
                 while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
                     batch.append(m)
@@ -162,10 +164,8 @@ class HotPath:
                 stack.enter_context(self._sigint_gc.handle)
                 stack.enter_context(context.handle)
                 ws = _rclpy.WaitSet(len(self._entries), 2, 0, 0, 0, 0, context.handle)
-                take = [(s.handle.take_message, s.msg_type, s.raw, h) for s, h in self._entries]
                 subs = [s.handle for s, _ in self._entries]
                 guards = (self._stop_gc.handle, self._sigint_gc.handle)
-                lock = self.lock
                 while not self._stopping and context.ok():
                     ws.clear_entities()
                     for h in subs:
@@ -175,14 +175,7 @@ class HotPath:
                     ws.wait(IDLE_WAIT_NS)        # releases the GIL while it waits
                     if self._stopping or not context.ok():
                         break
-                    self.wakes += 1
-                    for fn, msg_type, raw, handler in take:
-                        batch = []
-                        while (m := fn(msg_type, raw)) is not None:
-                            batch.append(m)
-                        if batch:
-                            with lock:
-                                handler(batch)
+                    self._pass()
         except BaseException as e:       # noqa: BLE001 -- kept and re-raised by stop(); a dead context ends quietly
             if context.ok() and not self._stopping:
                 self.error = e
