@@ -19,7 +19,6 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,7 +29,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 
 from quad_common.hot_path_node import HotPath
 from quad_common.ros_node import (LATCHED_QOS, MOCAP_QOS, NeverExecuted, latched_qos, quiet_subscription, set_stamp,
-                                  stamp_to_s)
+                                  stamp_to_s, take_queued)
 
 from .mission import Action, Mission
 
@@ -289,15 +288,8 @@ class MissionNode(Node):
     def take_telemetry(self) -> None:
         """Every message the passive subscriptions hold, each topic in order (see __init__)."""
         for sub, cb in self._telemetry:
-            while True:
-                try:
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, False)
-                except InvalidHandle:
-                    break
-                if got is None:
-                    break
-                cb(got[0])
+            for msg, _ in take_queued(sub):
+                cb(msg)
 
     def _on_state(self, m: String) -> None:
         self.state = m.data

@@ -14,12 +14,12 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock as RosClock, ClockType
-from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from quad_common.ros_node import NeverExecuted, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node
+from quad_common.ros_node import (NeverExecuted, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
+                                  take_queued)
 from quad_common.config import ConfigError
 
 from .bag_format import BagError
@@ -97,16 +97,8 @@ class RecorderNode(Node):
 
     def _drain(self, topic: str, now_ns: int) -> None:
         """Every message the topic's queue holds now, raw, in order, with the log time ``now_ns``."""
-        sub = self._subs[topic]
-        while True:
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, True)
-            except InvalidHandle:        # destroyed under us (shutdown)
-                return
-            if got is None:
-                return
-            self._write(topic, now_ns, got[0])
+        for data, _ in take_queued(self._subs[topic], raw=True):
+            self._write(topic, now_ns, data)
 
     def _on_message(self, topic: str, data) -> None:
         """One message from the executor, then the rest of that topic's backlog taken here: the executor
