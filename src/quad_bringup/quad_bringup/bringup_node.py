@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from quad_common.hot_path_node import HotPath
+from quad_common.executor_node import make_executor
 from quad_common.ros_node import (LATCHED_QOS, MOCAP_QOS, NeverExecuted, latched_qos, quiet_subscription, set_stamp,
                                   stamp_to_s, take_queued)
 
@@ -269,8 +270,7 @@ class MissionNode(Node):
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.transitions: list[str] = []
         self.pending = 0
-        from rclpy.executors import SingleThreadedExecutor
-        self.executor_ = SingleThreadedExecutor()       # its own: see _spin_once
+        self.executor_ = make_executor()       # its own: see _spin_once
         self.executor_.add_node(self)
 
     def destroy_node(self):

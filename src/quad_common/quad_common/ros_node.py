@@ -28,12 +28,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, from_params, param_specs
+from .executor_node import make_executor
 from .params_file import node_params, parse_value
 from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the nodes)
 
@@ -311,7 +312,7 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
     # The default executor exists before the node does: a node announces itself in its constructor (the
     # controller's latched flight state), so a Ctrl-C can come right after it, and one landing inside an
     # executor's constructor leaves a half-built executor whose __del__ prints a traceback (colcon test).
-    executor = None if spin is not None else SingleThreadedExecutor()
+    executor = None if spin is not None else make_executor()
     try:
         node = factory()
         if spin is not None:

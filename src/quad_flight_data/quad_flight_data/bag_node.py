@@ -21,6 +21,7 @@ from rosgraph_msgs.msg import Clock
 from quad_common.ros_node import (NeverExecuted, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
                                   take_queued)
 from quad_common.config import ConfigError
+from quad_common.executor_node import make_executor
 
 from .bag_format import BagError
 from .bag_reader import Bag
@@ -253,8 +254,7 @@ class PlayerNode(Node):
 
 def _spin_player(node: PlayerNode) -> None:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor()
+    ex = make_executor()
     ex.add_node(node)
     try:
         node.play(lambda t: ex.spin_once(timeout_sec=t))

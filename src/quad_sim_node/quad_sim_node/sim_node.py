@@ -31,7 +31,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -41,6 +40,7 @@ from std_msgs.msg import Float64MultiArray
 from quad_common.config import ConfigError, param_names
 from quad_common.domain import NotIsolated, guard_simulation
 from quad_common.stalls import StallMeter
+from quad_common.executor_node import make_executor
 from quad_common.ros_node import (MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
                                    set_stamp)
 
@@ -281,7 +281,7 @@ def _timed_out(executor, done, timeout_s: float) -> bool:
 
 
 def _spin(node: SimNode) -> None:
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     try:
         if node.lockstep:
