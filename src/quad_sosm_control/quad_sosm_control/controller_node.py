@@ -43,11 +43,12 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from quad_common import cdr
 from quad_common.hot_path_node import HotPath
 from quad_common.ros_node import (COMMAND_PUB_QOS, LATCHED_QOS, MOCAP_QOS, NodeParams, diagnostics, latched_qos,
-                                   quiet_publisher, quiet_subscription, run_node, set_stamp, stamp_to_s)
+                                   quiet_publisher, quiet_subscription, run_node)
 from quad_common.stalls import StallMeter
-from quad_common.stamps import stamp_to_ns
+from quad_common.stamps import s_to_sec_ns, sec_ns_to_s
 
 from . import input_log
 from .flight_core import Command, ControllerParams, FlightCore
@@ -81,7 +82,7 @@ class ControllerNode(Node):
         self._proc_us: list[float] = []
         self._poses_window = 0
         self._window_t0 = time.monotonic()
-        self._stamps: dict[float, object] = {}    # float stamp -> the exact header stamp it came from
+        self._stamps: dict[float, tuple[int, int]] = {}    # float stamp -> the exact (sec, nanosec) it came from
         self.input_log = input_log.InputLog()
         base = f"/vrpn_mocap/{p.rigid_body}"
         # Receive clock (mocap age, failsafe): monotonic. With use_sim_time the ROS clock is the simulated
@@ -99,10 +100,16 @@ class ControllerNode(Node):
         # QUAD_SOSM_MOCAP_THREAD=1 turns it on in real time, for measuring (quadfly bench ros --probe).
         threaded = os.environ.get("QUAD_SOSM_MOCAP_THREAD", "0") == "1" and not self._sim_time
         self.hot = HotPath(self, self._lock, "mocap_hot_path", threaded=threaded)
-        self._sub_pose = self.hot.subscribe(PoseStamped, f"{base}/pose", MOCAP_QOS, self._poses)
+        # Taken and published as CDR bytes (quad_common.cdr): rclpy's message conversion was most of a cold
+        # wake-up's cost on the loop's path (docs/benchmarks.md, "Where the node path's time goes").
+        self._sub_pose = self.hot.subscribe(PoseStamped, f"{base}/pose", MOCAP_QOS, self._poses, raw=True)
         self._sub_twist = None
         if p.input.velocity_source in ("twist", "auto"):
-            self._sub_twist = self.hot.subscribe(TwistStamped, f"{base}/twist", MOCAP_QOS, self._twists)
+            self._sub_twist = self.hot.subscribe(TwistStamped, f"{base}/twist", MOCAP_QOS, self._twists, raw=True)
+        self.malformed = {"pose": 0, "twist": 0}      # buffers that were not the message (cdr.CdrError)
+        self._cmd_header = cdr.header_prefix(0, 0, f"{p.rigid_body}/base_link")
+        self._frd_header = cdr.header_prefix(0, 0, "body_frd")
+        self._world_header = cdr.header_prefix(0, 0, p.input.world_frame_id)
         for t, name, cb, qos in ((PoseStamped, "command_pose", self._on_command_pose, 10),
                                  (MultiDOFJointTrajectory, "command_trajectory", self._on_command_trajectory, 10),
                                  (String, "vehicle_state", self._on_vehicle_state, LATCHED_QOS)):
@@ -181,7 +188,7 @@ class ControllerNode(Node):
         if self.input_log.add(kind, stamp_ns, rx_ns, now_ns, int(superseded)):
             self.pub_input_log.publish(String(data=self.input_log.take()))
 
-    def _remember(self, t_s: float, stamp) -> None:
+    def _remember(self, t_s: float, stamp: tuple[int, int]) -> None:
         self._stamps[t_s] = stamp
         if len(self._stamps) > 16:
             del self._stamps[next(iter(self._stamps))]
@@ -223,16 +230,11 @@ class ControllerNode(Node):
     def _send(self, cmd: Command | None, t_in: float | None = None) -> None:
         """The command on the wire: the first thing done once the core has computed it."""
         if cmd is not None:
-            m = WrenchStamped()
-            exact = self._stamps.get(cmd.stamp_s)
-            if exact is not None:
-                m.header.stamp = exact        # the pose's stamp, bit for bit (lockstep matches on it)
-            else:
-                set_stamp(m.header.stamp, cmd.stamp_s)
-            m.header.frame_id = f"{self.params.value.rigid_body}/base_link"
-            m.wrench.force.z = float(cmd.thrust_n)
-            m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z = (float(v) for v in cmd.torque_flu)
-            self.pub_cmd.publish(m)
+            # the pose's stamp, bit for bit (lockstep matches on it)
+            sec, ns = self._stamps.get(cmd.stamp_s) or s_to_sec_ns(cmd.stamp_s)
+            tx, ty, tz = cmd.torque_flu
+            self.pub_cmd.publish(cdr.encode_stamped_prefixed(cdr.with_stamp(self._cmd_header, sec, ns),
+                                                             (0.0, 0.0, cmd.thrust_n, tx, ty, tz)))
             if t_in is not None:
                 self._proc_us.append((time.perf_counter() - t_in) * 1e6)
                 self._latencies.append(self._now() - self.core.input.stamps.local_s(cmd.stamp_s))   # stamp on this clock
@@ -245,53 +247,60 @@ class ControllerNode(Node):
 
     def _publish_signals(self, cmd: Command) -> None:
         o = cmd.output
+        sec, ns = s_to_sec_ns(cmd.stamp_s)
+        frd = cdr.with_stamp(self._frd_header, sec, ns)
         for pub, v in ((self.pub_sq, o.s_q), (self.pub_sigma, o.sigma), (self.pub_tau_a, o.tau_a),
                        (self.pub_tau_p, o.tau_p)):
-            m = Vector3Stamped()
-            set_stamp(m.header.stamp, cmd.stamp_s)
-            m.header.frame_id = "body_frd"
-            m.vector.x, m.vector.y, m.vector.z = v
-            pub.publish(m)
-        q = QuaternionStamped()
-        set_stamp(q.header.stamp, cmd.stamp_s)
-        q.header.frame_id = "body_frd"
-        q.quaternion.w = o.q0e
-        q.quaternion.x, q.quaternion.y, q.quaternion.z = o.q_e
-        self.pub_qe.publish(q)
+            pub.publish(cdr.encode_stamped_prefixed(frd, v))
+        qx, qy, qz = o.q_e
+        self.pub_qe.publish(cdr.encode_stamped_prefixed(frd, (qx, qy, qz, o.q0e)))
         if cmd.ref_pos_enu is not None:
-            r = PoseStamped()
-            set_stamp(r.header.stamp, cmd.stamp_s)
-            r.header.frame_id = self.params.value.input.world_frame_id
-            r.pose.position.x, r.pose.position.y, r.pose.position.z = cmd.ref_pos_enu
-            r.pose.orientation.w = 1.0
-            self.pub_ref.publish(r)
+            x, y, z = cmd.ref_pos_enu
+            self.pub_ref.publish(cdr.encode_stamped_prefixed(cdr.with_stamp(self._world_header, sec, ns),
+                                                             (x, y, z, 0.0, 0.0, 0.0, 1.0)))
 
     # --- callbacks --------------------------------------------------------------------------
+    def _malformed(self, kind: str, err: cdr.CdrError) -> None:
+        """A buffer on a mocap topic that is not its message: counted, never handed on."""
+        self.malformed[kind] += 1
+        self.get_logger().warning(f"malformed {kind} rejected ({self.malformed[kind]} so far): {err}",
+                                  throttle_duration_sec=1.0)
+
     def _poses(self, batch: list) -> None:
-        for k, (m, inf) in enumerate(batch):
+        """A batch of PoseStamped as CDR bytes (quad_common.cdr), oldest first."""
+        for k, (buf, inf) in enumerate(batch):
             t_in = time.perf_counter()
+            try:
+                sec, ns, frame_id, pos, (qx, qy, qz, qw) = cdr.decode_pose_stamped(buf)
+            except cdr.CdrError as e:
+                self._malformed("pose", e)
+                continue
             self._poses_window += 1
-            p, o = m.pose.position, m.pose.orientation
-            pose = PoseIn(stamp_to_s(m.header.stamp), m.header.frame_id, (p.x, p.y, p.z), (o.w, o.x, o.y, o.z))
-            self._remember(pose.stamp_s, m.header.stamp)
+            stamp_s = sec_ns_to_s(sec, ns)
+            self._remember(stamp_s, (sec, ns))
             rx, now = self._received(inf)
             old = k < len(batch) - 1
-            cmd = self.core.on_pose(pose, rx * 1e-9, now * 1e-9, old)
+            cmd = self.core.on_pose(PoseIn(stamp_s, frame_id, pos, (qw, qx, qy, qz)), rx * 1e-9, now * 1e-9, old)
             self._send(cmd, t_in)
-            self._log_input(input_log.POSE, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._log_input(input_log.POSE, sec * 1_000_000_000 + ns, rx, now, old)
             self._finish(cmd)
 
     def _twists(self, batch: list) -> None:
-        for k, (m, inf) in enumerate(batch):
+        """A batch of TwistStamped as CDR bytes, oldest first."""
+        for k, (buf, inf) in enumerate(batch):
             t_in = time.perf_counter()
-            v, w = m.twist.linear, m.twist.angular
-            tw = TwistIn(stamp_to_s(m.header.stamp), m.header.frame_id, (v.x, v.y, v.z), (w.x, w.y, w.z))
-            self._remember(tw.stamp_s, m.header.stamp)
+            try:
+                sec, ns, frame_id, vel, omega = cdr.decode_twist_stamped(buf)
+            except cdr.CdrError as e:
+                self._malformed("twist", e)
+                continue
+            stamp_s = sec_ns_to_s(sec, ns)
+            self._remember(stamp_s, (sec, ns))
             rx, now = self._received(inf)
             old = k < len(batch) - 1
-            cmd = self.core.on_twist(tw, rx * 1e-9, now * 1e-9, old)
+            cmd = self.core.on_twist(TwistIn(stamp_s, frame_id, vel, omega), rx * 1e-9, now * 1e-9, old)
             self._send(cmd, t_in)
-            self._log_input(input_log.TWIST, stamp_to_ns(m.header.stamp), rx, now, old)
+            self._log_input(input_log.TWIST, sec * 1_000_000_000 + ns, rx, now, old)
             self._finish(cmd)
 
     def _on_watchdog(self) -> None:
@@ -377,9 +386,9 @@ class ControllerNode(Node):
         msg = f"{c.state.value}, failsafe {c.supervisor.failsafe.value}"
         if c.supervisor.failsafe.value != "NONE" or c.state.value == "EMERGENCY":
             level = DiagnosticStatus.ERROR
-        elif c.input.counters.rejected_total:
+        elif c.input.counters.rejected_total or any(self.malformed.values()):
             level = DiagnosticStatus.WARN
-            msg += f", {c.input.counters.rejected_total} inputs rejected"
+            msg += f", {c.input.counters.rejected_total + sum(self.malformed.values())} inputs rejected"
         kv = {"state": c.state.value, "failsafe": c.supervisor.failsafe.value, "reference": c.reference_name,
               "pose_rate_hz_wall": f"{rate:.1f}", "mocap_age_s": f"{age:.3f}",
               "latency_pose_to_command_p50_s": f"{pct(lat, 0.5):.4f}",
@@ -388,7 +397,9 @@ class ControllerNode(Node):
               "poses": str(c.input.counters.poses), "accepted": str(c.input.counters.accepted),
               "commands": str(c.commands), "saturated": str(c.saturated),
               "refused_setpoints": str(c.refused_setpoints), "non_finite_outputs": str(c.non_finite_outputs),
-              "rejected_vehicle_state": str(self._rejected_vehicle_states), **self.loop_health.as_diagnostics()}
+              "rejected_vehicle_state": str(self._rejected_vehicle_states),
+              "malformed_poses": str(self.malformed["pose"]), "malformed_twists": str(self.malformed["twist"]),
+              **self.loop_health.as_diagnostics()}
         if c.compensated is not None:
             pr = c.compensated.predictor
             kv.update(predictor_link_latency_s=f"{pr.link_latency_s:.4f}",
