@@ -37,12 +37,14 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from quad_common import cdr
 from quad_common.config import ConfigError, param_names
 from quad_common.domain import NotIsolated, guard_simulation
-from quad_common.stalls import StallMeter
 from quad_common.executor_node import make_executor
+from quad_common.stalls import StallMeter
 from quad_common.ros_node import (MOCAP_QOS, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
                                    set_stamp)
+from quad_common.stamps import s_to_sec_ns
 
 from .disturbances import Disturbances
 from .pwm_stage import open_stage
@@ -74,7 +76,10 @@ class SimNode(Node):
         self.pub_clock = (self.create_publisher(Clock, "/clock", 10, event_callbacks=quiet_publisher())
                           if self.lockstep else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_publisher())
-        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS)
+        # The loop's messages as CDR bytes both ways (quad_common.cdr: rclpy's conversion was most of their cost)
+        self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS, raw=True)
+        self._world_header = cdr.header_prefix(0, 0, p.world_frame_id)
+        self.malformed_commands = 0
         self._waiting_for: tuple[int, int] | None = None
         # lockstep: the recorder's progress (its ~/progress, s on the simulated clock); None: no recorder heard
         self._recorder_t: float | None = None
@@ -111,39 +116,40 @@ class SimNode(Node):
         self.sim.mocap.params = p.mocap
         self.get_logger().info("parameters updated")
 
-    def _on_command(self, msg: WrenchStamped) -> None:
+    def _on_command(self, buf: bytes) -> None:
+        """command_wrench as CDR bytes (quad_common.cdr)."""
         if self.stage is not None:
             return          # the motors listen to the onboard stage, not to the controller
-        w = msg.wrench
-        vals = (w.force.z, w.torque.x, w.torque.y, w.torque.z)
-        if not all(math.isfinite(v) for v in vals):
+        try:
+            sec, ns, _frame, force, torque = cdr.decode_wrench_stamped(buf)
+        except cdr.CdrError as e:
+            self.malformed_commands += 1
+            self.get_logger().warning(f"malformed command ignored: {e}", throttle_duration_sec=1.0)
+            return
+        if not all(math.isfinite(v) for v in (force[2], *torque)):
             self.get_logger().warning("non-finite command ignored")
             return
-        self.sim.set_wrench(w.force.z, (w.torque.x, w.torque.y, w.torque.z))
+        self.sim.set_wrench(force[2], torque)
         self.commands += 1
-        if self._waiting_for == (msg.header.stamp.sec, msg.header.stamp.nanosec):
+        if self._waiting_for == (sec, ns):
             self._matched = True
 
     def publish_samples(self, samples) -> None:
         p = self.params.value
         for s in samples:
-            m = PoseStamped()
-            set_stamp(m.header.stamp, self._epoch + s.pose_stamp_s)
-            m.header.frame_id = p.world_frame_id
-            m.pose.position.x, m.pose.position.y, m.pose.position.z = s.pos_w
-            m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = s.q_wb
-            self.pub_pose.publish(m)
+            stamp = s_to_sec_ns(self._epoch + s.pose_stamp_s)
+            x, y, z = s.pos_w
+            qw, qx, qy, qz = s.q_wb
+            self.pub_pose.publish(cdr.encode_stamped_prefixed(cdr.with_stamp(self._world_header, *stamp),
+                                                              (x, y, z, qx, qy, qz, qw)))
             if p.mocap.stream_velocity:
                 if self.pub_twist is None:
                     self.pub_twist = self.create_publisher(TwistStamped, f"/vrpn_mocap/{p.rigid_body}/twist",
                                                            MOCAP_QOS)
-                tw = TwistStamped()
-                set_stamp(tw.header.stamp, self._epoch + s.twist_stamp_s)
-                tw.header.frame_id = p.world_frame_id
-                tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = s.vel_w
-                tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = s.omega
-                self.pub_twist.publish(tw)
-            self._waiting_for = (m.header.stamp.sec, m.header.stamp.nanosec)
+                self.pub_twist.publish(cdr.encode_stamped_prefixed(
+                    cdr.with_stamp(self._world_header, *s_to_sec_ns(self._epoch + s.twist_stamp_s)),
+                    (*s.vel_w, *s.omega)))
+            self._waiting_for = stamp
             self._matched = False
 
     def _on_recorder_progress(self, msg: Clock) -> None:
@@ -169,9 +175,7 @@ class SimNode(Node):
                                       f"behind and silent for {p.lockstep_timeout_s} s: no longer waiting for it")
 
     def publish_clock(self) -> None:
-        c = Clock()
-        set_stamp(c.clock, self._epoch + self.sim.t_s)
-        self.pub_clock.publish(c)
+        self.pub_clock.publish(cdr.encode_clock(*s_to_sec_ns(self._epoch + self.sim.t_s)))
 
     def publish_truth(self) -> None:
         p = self.params.value
@@ -216,9 +220,10 @@ class SimNode(Node):
             self._wait_for_recorder(executor)
             samples = self.sim.advance_to_next_event(self.sim.t_s + period)
             self.publish_clock()
-            self.publish_truth()
             if samples:
                 self.publish_samples(samples)
+            self.publish_truth()         # after the samples: the controller computes meanwhile
+            if samples:
                 if _timed_out(executor, lambda: self._matched, self.params.value.lockstep_timeout_s):
                     self.lockstep_timeouts += 1
             elif self.sim.mocap.next_release_s < self.sim.t_s + period:
@@ -248,7 +253,8 @@ class SimNode(Node):
         s = self.sim
         wall = time.monotonic() - self._wall0
         kv = {"sim_time_s": f"{s.t_s:.3f}", "sim_s_per_wall_s": f"{s.t_s / max(wall, 1e-9):.2f}",
-              "commands": str(self.commands), "stale_command_steps": str(s.stale_command_steps),
+              "commands": str(self.commands), "malformed_commands": str(self.malformed_commands),
+              "stale_command_steps": str(s.stale_command_steps),
               "mocap_captured": str(s.mocap.captured), "mocap_dropped": str(s.mocap.dropped),
               "lockstep_timeouts": str(self.lockstep_timeouts), "on_ground": str(s.plant.on_ground),
               "lockstep_recorder_waits": str(self.recorder_waits),
