@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from quad_common.hot_path_node import HotPath
+from quad_common import cdr
 from quad_common.executor_node import make_executor
 from quad_common.ros_node import (LATCHED_QOS, MOCAP_QOS, NeverExecuted, latched_qos, quiet_subscription, set_stamp,
                                   stamp_to_s, take_queued)
@@ -134,10 +135,11 @@ class LatencyProbe(Node):
         self._lock = threading.Lock()      # self.sent: written by the timer, read by the hot path
         self.pub_pose = self.create_publisher(PoseStamped, f"{base}/pose", MOCAP_QOS)
         self.pub_twist = self.create_publisher(TwistStamped, f"{base}/twist", MOCAP_QOS)
+        self._world_header = cdr.header_prefix(0, 0, "world")
         self.hot = None
         if lean:
             self.hot = HotPath(self, self._lock, "probe_hot_path")
-            self.hot.subscribe(WrenchStamped, "command_wrench", 50, self._on_cmds)
+            self.hot.subscribe(WrenchStamped, "command_wrench", 50, self._on_cmds, raw=True)
         else:
             self.create_subscription(WrenchStamped, "command_wrench", self._on_cmd, 50)
         self.clients_ = {n: self.create_client(Trigger, n) for n in ("arm", "takeoff")}
@@ -159,16 +161,16 @@ class LatencyProbe(Node):
         self.state = m.data
 
     def _publish(self) -> None:
-        stamp = self.get_clock().now().to_msg()
-        p = PoseStamped()
-        p.header.stamp, p.header.frame_id = stamp, "world"
-        p.pose.orientation.w = 1.0
-        t = TwistStamped()
-        t.header = p.header
+        """A pose and its twist, as CDR bytes (quad_common.cdr): vrpn_mocap is C++, its publish costs ~10 us,
+        and a probe's own message conversion (~0.2 ms cold) would delay the twist the command waits for."""
+        sec, ns = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+        head = cdr.with_stamp(self._world_header, sec, ns)
+        pose = cdr.encode_stamped_prefixed(head, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+        twist = cdr.encode_stamped_prefixed(head, (0.0,) * 6)
         with self._lock:
-            self.sent[(stamp.sec, stamp.nanosec)] = time.perf_counter()
-        self.pub_pose.publish(p)
-        self.pub_twist.publish(t)
+            self.sent[(sec, ns)] = time.perf_counter()
+        self.pub_pose.publish(pose)
+        self.pub_twist.publish(twist)
 
     def _on_cmd(self, m: WrenchStamped, t_rx: float | None = None) -> None:
         t_rx = time.perf_counter() if t_rx is None else t_rx
@@ -178,10 +180,11 @@ class LatencyProbe(Node):
             self.latencies_s.append(t_rx - t0)
 
     def _on_cmds(self, batch: list) -> None:
-        """The hot path's batch (under self._lock already): one receive time, taken first, for all."""
+        """The hot path's batch of CDR bytes (under self._lock already): one receive time, taken first, for all."""
         t_rx = time.perf_counter()
-        for m, _ in batch:
-            t0 = self.sent.pop((m.header.stamp.sec, m.header.stamp.nanosec), None)
+        for buf, _ in batch:
+            sec, ns, *_ = cdr.decode_wrench_stamped(buf)
+            t0 = self.sent.pop((sec, ns), None)
             if t0 is not None:
                 self.latencies_s.append(t_rx - t0)
 
