@@ -13,8 +13,9 @@ path's time goes"), on every hop of the control loop and in each of the lockstep
   none is freed under the wait) and the ``rcl`` wait set are built once and rebuilt only when the
   executor is told that something changed: ``Node.create_*``/``destroy_*`` call ``executor.wake()``
   (node.py ``_wake_executor``), ``add_node``/``remove_node`` here;
-* a wake-up takes every ready entity in the order rclpy's executor yields them (waitables; then per node
-  timers, subscriptions, guard conditions, clients, services), each subscription's whole queue at once,
+* a wake-up takes every ready entity in the order rclpy's executor yields them (timers, subscriptions,
+  guard conditions, clients, services), each subscription's whole queue at once, then the waitables (rclpy
+  takes those first; here they are QoS events, and a message on the loop's path should not wait for them),
   and calls the callbacks directly (no Task, no coroutine) unless a callback is a coroutine function,
   which goes to a ``Task`` as rclpy does;
 * the executor's guard condition wakes it for tasks (futures' done callbacks, ``create_task``) and for
@@ -186,11 +187,7 @@ class LeanExecutor(Executor):
             raise ShutdownException()
         if not self._context.ok():
             raise ExternalShutdownException()
-        for w in p.waitables:         # checked before the next wait clears the set (rclpy's order)
-            if w.is_ready(ws):
-                self._run(w.execute, w.take_data())
-        ready = ws.get_ready_entities("timer")
-        for ptr in ready:
+        for ptr in ws.get_ready_entities("timer"):
             t = p.by_timer.get(ptr)
             if t is None:
                 continue
@@ -220,6 +217,11 @@ class LeanExecutor(Executor):
             s = p.by_service.get(ptr)
             if s is not None:
                 self._serve(s)
+        # QoS events (incompatible QoS or type: warnings) last, not first as rclpy has them: a message on the
+        # loop's path does not wait for their Python is_ready (~30 us for the controller's 8, cold)
+        for w in p.waitables:
+            if w.is_ready(ws):
+                self._run(w.execute, w.take_data())
         if self._tasks:
             self._run_tasks()
 
