@@ -15,6 +15,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -167,14 +168,15 @@ def _shifted(stamp, dt_s: float):
 
 def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     """While the mission flies, another publisher sends NaN poses, non-unit quaternions, old and
-    repeated stamps, stamps 2 s off the clock and a wrong frame_id on the mocap topics. The controller must reject and count
+    repeated stamps, stamps 2 s off the clock, a wrong frame_id and bytes that are no PoseStamped (the controller
+    takes the mocap topics as CDR bytes, quad_common.cdr) on the mocap topics. The controller must reject and count
     each, never publish a non-finite command, and the mission must still succeed."""
     domain = new_domain_id()
     out = tmp_path / "flight"
     fly = fly_process(out, domain)
     probe = Probe(domain, "saboteur", use_sim_time=True)
     sent = {"non_finite": 0, "bad_quaternion": 0, "stale_stamp": 0, "repeated_stamp": 0, "wrong_frame": 0,
-            "stamp_offset": 0}
+            "stamp_offset": 0, "malformed": 0}
     try:
         pub = probe.node.create_publisher(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT)
         tw_pub = probe.node.create_publisher(TwistStamped, "/vrpn_mocap/quad/twist", BEST_EFFORT)
@@ -196,6 +198,7 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
             for st in m.status:
                 if st.name.startswith("sosm_controller"):
                     counted.update({kv.key[9:]: int(kv.value) for kv in st.values if kv.key.startswith("rejected_")})
+                    counted.update({"malformed": int(kv.value) for kv in st.values if kv.key == "malformed_poses"})
         probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
 
         def confirmed(kind: str) -> bool:
@@ -234,6 +237,12 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
             elif kind == "repeated_stamp":
                 repeat.append(1)          # sent by echo() on the next sim pose
                 continue
+            elif kind == "malformed":
+                # a header whose frame id runs past the end: what a truncated or foreign writer would send
+                # (rmw_fastrtps drops it for a typed subscriber; the controller's raw one must refuse it)
+                pub.publish(serialize_message(m)[:30])
+                sent[kind] += 1
+                continue
             pub.publish(m)
             t = TwistStamped()
             t.header = m.header
@@ -259,6 +268,9 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
             continue
         # Best effort on localhost: nearly all arrive; a copy that overtakes its original makes the
         # original the repeated one - either way one of the two is rejected.
+        if kind == "malformed":
+            assert int(diag["malformed_poses"]) >= 1, diag
+            continue
         assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
     rec = json.loads((out / "recording.json").read_text())
     assert rec["cmd"] and all(finite(*c[1:]) for c in rec["cmd"])

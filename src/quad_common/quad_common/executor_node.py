@@ -58,6 +58,7 @@ class LeanExecutor(Executor):
         self._stale = True
         self.wakes = 0          # wait-set wake-ups (tests, benchmarks)
         self.rebuilds = 0       # wait sets built
+        self.on_woke = None     # called right after each wait returns (tools/pose_path_timing.py)
 
     # --- what changes the wait set -------------------------------------------------------------
     def wake(self) -> None:
@@ -183,6 +184,8 @@ class LeanExecutor(Executor):
             w.add_to_wait_set(ws)
         ws.wait(timeout_sec_to_nsec(timeout_sec.timeout if isinstance(timeout_sec, TimeoutObject) else timeout_sec))
         self.wakes += 1
+        if self.on_woke is not None:
+            self.on_woke()
         if self._is_shutdown:
             raise ShutdownException()
         if not self._context.ok():
