@@ -265,7 +265,8 @@ def bench_ros(samples: int = 1500, fly_mission: bool = True, probe_kind: str = "
 def print_ros(res: dict) -> None:
     print(f"quadfly bench ros  (Python {res['python']}, {res['machine']})")
     print(f"  load average (1 min) at the start: {res['load_average_1min']:.2f} (a shared host: compare runs back to back)")
-    print(f"  one wake-up of the default executor in sosm_controller: {res['controller_wake_us']:.0f} us "
+    print(f"  one wake-up of sosm_controller: LeanExecutor (the suite's) {res['controller_wake_lean_us']:.0f} us; "
+          f"rclpy's SingleThreadedExecutor {res['controller_wake_us']:.0f} us "
           f"({res['controller_waitables']} QoS-event waitables; without them {res['controller_wake_no_waitables_us']:.0f} us)")
     for key, what in (("", "lean probe"), ("executor_probe_", "probe through its executor")):
         if f"{key}latency_samples" in res:

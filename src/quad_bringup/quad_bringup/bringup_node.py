@@ -79,12 +79,15 @@ def _duration(t_s: float) -> Duration:
 
 
 def controller_wake_us(params_files, wakes: int = 1000, reps: int = 7) -> dict:
-    """What one wake-up of rclpy's default executor costs the controller node (built here, in this process,
-    from ``params_files``): a guard condition triggered and spun ``wakes`` times, median of ``reps``; with
-    its QoS-event waitables and without them (what they cost). No DDS traffic: the wait set's own Python."""
+    """What one wake-up of an executor costs the controller node (built here, in this process, from
+    ``params_files``): a guard condition triggered and spun ``wakes`` times, median of ``reps``; rclpy's
+    default executor with its QoS-event waitables and without them (what they cost), and the suite's
+    LeanExecutor (quad_common.executor_node). No DDS traffic: the executor's own Python."""
     import statistics
 
     from rclpy.executors import SingleThreadedExecutor
+
+    from quad_common.executor_node import LeanExecutor
 
     from quad_sosm_control.controller_node import ControllerNode
     args = ["quadfly_bench", "--ros-args"] + [a for f in params_files for a in ("--params-file", str(f))]
@@ -96,24 +99,34 @@ def controller_wake_us(params_files, wakes: int = 1000, reps: int = 7) -> dict:
         gc = node.create_guard_condition(lambda: None)
         waitables = list(node.waitables)
 
-        def run() -> float:
+        lean = LeanExecutor()
+
+        def run(executor=ex) -> float:
             t0 = time.perf_counter()
             for _ in range(wakes):
                 gc.trigger()
-                ex.spin_once(timeout_sec=1.0)
+                executor.spin_once(timeout_sec=1.0)
             return (time.perf_counter() - t0) / wakes * 1e6
         run()
-        full, bare = [], []
-        for _ in range(reps):       # interleaved: a load that changes during the run hits both alike
+        full, bare, leans = [], [], []
+        for _ in range(reps):       # interleaved: a load that changes during the run hits all alike
             full.append(run())
             for w in waitables:
                 node.remove_waitable(w)
             bare.append(run())
             for w in waitables:
                 node.add_waitable(w)
+            ex.remove_node(node)
+            lean.add_node(node)
+            run(lean)
+            leans.append(run(lean))
+            lean.remove_node(node)
+            ex.add_node(node)
         ex.remove_node(node)
+        lean.shutdown()
         node.destroy_node()
         return {"controller_wake_us": statistics.median(full), "controller_wake_no_waitables_us": statistics.median(bare),
+                "controller_wake_lean_us": statistics.median(leans),
                 "controller_waitables": len(waitables), "controller_subscriptions": len(list(node.subscriptions)),
                 "controller_services": len(list(node.services))}
     finally:

@@ -186,10 +186,12 @@ class LeanExecutor(Executor):
         self.wakes += 1
         if self.on_woke is not None:
             self.on_woke()
-        if self._is_shutdown:
-            raise ShutdownException()
-        if not self._context.ok():
-            raise ExternalShutdownException()
+        if self._is_shutdown or not self._context.ok():
+            # The handles go back now: a process whose spin ends here and exits without remove_node/shutdown
+            # would otherwise tear rclpy down with them held (seen: "terminate called without an active
+            # exception" at the exit of a node SIGTERMed in spin()).
+            self._release()
+            raise ShutdownException() if self._is_shutdown else ExternalShutdownException()
         for ptr in ws.get_ready_entities("timer"):
             t = p.by_timer.get(ptr)
             if t is None:
