@@ -21,12 +21,13 @@ from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
 
 from helpers import CONFIG, check_time_base
 from quad_common.stamps import stamp_to_ns
 from quad_flight_data.bag_reader import Bag
 from quad_flight_data.bag_format import BagError
-from ros_helpers import Probe, new_domain_id, ros_env
+from ros_helpers import LATCHED, Probe, new_domain_id, ros_env
 
 pytestmark = pytest.mark.timeout(300)
 PY = sys.executable
@@ -232,6 +233,7 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
     p = fly(out, domain)
     probe = Probe(domain, "kill_witness")
     clock = probe.sub(Clock, "/clock", 10)
+    state = probe.sub(String, "/flight_state", LATCHED)
     got_cmd: list = []
     arrival: dict[int, float] = {}
 
@@ -240,8 +242,12 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
         arrival[stamp_to_ns(m.header.stamp)] = time.monotonic()
     probe.node.create_subscription(WrenchStamped, "/command_wrench", on_cmd, 1000)
     try:
-        # 15 s of simulated flight, then kill -9 the recorder
-        probe.spin_until(lambda: clock and stamp_to_ns(clock[-1].clock) > 15e9, 120, "15 s of flight")
+        # 5 s of simulated flight after take-off, then kill -9 the recorder. Counted from FLYING, not from the
+        # sim's start: the lockstep runs while the mission waits for its nodes, and at 5x a fixed 15 s of
+        # simulated time came before the arming (a clean-clone run; the mission then fails, as it should)
+        probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
+        t_flying = stamp_to_ns(clock[-1].clock) if clock else 0
+        probe.spin_until(lambda: clock and stamp_to_ns(clock[-1].clock) > t_flying + 5e9, 120, "5 s of flight")
         pid = next(int(d) for d in os.listdir("/proc") if d.isdigit() and _is_recorder(d, out))
         os.kill(pid, signal.SIGKILL)
         kill_wall = time.monotonic()

@@ -109,15 +109,16 @@ def test_tracking_mode_mission_over_dds(tmp_path):
 
 
 def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
-    """The sim stops publishing at t = 30 s of simulated time (an outage window; lockstep runs faster
-    than the probe's service calls, so the take-off must be well clear of it), hovering at 1 m.
+    """The sim stops publishing at t = 90 s of simulated time (an outage window; lockstep runs faster
+    than the probe's service calls, so the take-off must be well clear of it: at 30 s, the lockstep at 5-8x
+    reached the outage during the take-off in a clean-clone run), hovering at 1 m.
     The controller must go LEVEL_HOLD, DESCEND, MOTORS_OFF at the configured ages of the last
     sample (± one watchdog period and one sample period), and the vehicle end on the ground, motors
     stopped, within 1 m of where it was (no attitude feedback: see test_flight_core)."""
     domain = new_domain_id()
     g = ProcessGroup(tmp_path / "logs", ros_env(domain))
     g.start(NodeSpec("quad_sim", "quad_sim", [CONFIG / "paper_vehicle.yaml", CONFIG / "sim_flight.yaml"],
-                     {"mocap.outage_start_s": "30.0", "mocap.outage_duration_s": "1000.0"}))
+                     {"mocap.outage_start_s": "90.0", "mocap.outage_duration_s": "1000.0"}))
     g.start(NodeSpec("sosm_controller", "sosm_controller", [CONFIG / "controller_flight_75hz.yaml",
                                                            CONFIG / "controller_sim.yaml"],
                      {"use_sim_time": "true"}))

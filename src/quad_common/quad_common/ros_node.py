@@ -28,6 +28,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidHandle
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -68,6 +69,8 @@ class NeverExecuted(CallbackGroup):
 
     def ending_execution(self, entity) -> None:
         pass
+
+RCLError = _rclpy_impl.RCLError     # what rcl's failures raise (rclpy has no public name for it)
 
 T = TypeVar("T")
 
@@ -341,7 +344,13 @@ def run_node(factory, name: str, args=None, spin=None, on_exit=None,
                 except Exception as e:  # the node is going away: say it, do not mask the exit
                     print(f"{name}: on exit: {e}", file=sys.stderr)
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except RCLError:
+            # rclpy's SIGINT handler shut the context down between try_shutdown's ok() and its shutdown()
+            # ("rcl_shutdown already called"): the end state asked for. Seen in the colcon test.
+            if rclpy.ok():
+                raise
         stall.cancel()
     return 0
 
