@@ -34,6 +34,8 @@ def _qos():
 def _wait_loop(node, subs, handle, stop=lambda: False):
     import rclpy
     from rclpy.impl.implementation_singleton import rclpy_implementation as _r
+
+    from quad_common.executor_node import take_queued
     ws = _r.WaitSet(len(subs), 0, 0, 0, 0, 0, node.context.handle)
     while rclpy.ok() and not stop():
         ws.clear_entities()
@@ -41,8 +43,8 @@ def _wait_loop(node, subs, handle, stop=lambda: False):
             ws.add_subscription(s.handle)
         ws.wait(200_000_000)
         for s in subs:
-            while (m := s.handle.take_message(s.msg_type, s.raw)) is not None:
-                handle(m[0])
+            for m, _ in take_queued(s, s.raw):
+                handle(m)
 
 
 def echo(mode: str) -> None:

@@ -115,14 +115,11 @@ def encode_stamped_prefixed(prefix: bytes, values) -> bytes:
     return prefix + _D[len(values)].pack(*values)
 
 
-_STAMP_LE = struct.Struct("<iI")
-
-
 def with_stamp(prefix: bytes, sec: int, nanosec: int) -> bytes:
     """``prefix`` (from ``header_prefix``) with another stamp."""
-    return prefix[:4] + _STAMP_LE.pack(sec, nanosec) + prefix[12:]
+    return prefix[:4] + _STAMP["<"].pack(sec, nanosec) + prefix[12:]
 
 
 def encode_clock(sec: int, nanosec: int) -> bytes:
     """rosgraph_msgs/Clock."""
-    return LE_ID + _STAMP_LE.pack(sec, nanosec)
+    return LE_ID + _STAMP["<"].pack(sec, nanosec)

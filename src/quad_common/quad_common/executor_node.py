@@ -41,12 +41,33 @@ from rclpy.subscription import Subscription
 from rclpy.utilities import timeout_sec_to_nsec
 
 
+def _drain(entity, take, empty):
+    """What ``take()`` gives, under ``entity``'s handle, until ``empty(got)``; stops at an entity destroyed
+    meanwhile (shutdown)."""
+    while True:
+        try:
+            with entity.handle:
+                got = take()
+        except InvalidHandle:
+            return
+        if empty(got):
+            return
+        yield got
+
+
+def take_queued(sub, raw: bool = False):
+    """Every message ``sub``'s queue holds now, oldest first, as (msg, MessageInfo dict); ``take_message``
+    is what rclpy's executor itself calls (executors.py, _take_subscription). The executor's takes, the
+    hot path's, and the passes of the recorder and the mission client over their NeverExecuted topics."""
+    return _drain(sub, lambda: sub.handle.take_message(sub.msg_type, raw), lambda got: got is None)
+
+
 class _Plan:
     """One wait set and the entities it waits on: what a wake-up needs, built by ``LeanExecutor._plan``."""
 
-    __slots__ = ("stack", "ws", "subs", "timers", "clients", "services", "guards", "waitables",
-                 "sub_handles", "timer_handles", "client_handles", "service_handles", "guard_handles",
-                 "by_sub", "by_timer", "by_client", "by_service", "by_guard", "own_guard")
+    __slots__ = ("stack", "ws", "waitables", "sub_handles", "timer_handles", "client_handles", "service_handles",
+                 "guard_handles", "by_sub", "by_timer", "by_client", "by_service", "by_guard",
+                 "serve")    # (entity kind, pointer -> entity, what takes it), after the timers, in rclpy's order
 
 
 class LeanExecutor(Executor):
@@ -103,17 +124,18 @@ class LeanExecutor(Executor):
                     continue
                 out.append(e)
             return out
-        p.subs = held(s for n in nodes for s in n.subscriptions)
-        p.timers = held(t for n in nodes for t in n.timers)
-        p.clients = held(c for n in nodes for c in n.clients)
-        p.services = held(s for n in nodes for s in n.services)
-        p.guards = held(g for n in nodes for g in n.guards)
+        # pointer -> entity, for what the wait reports ready
+        p.by_sub = {s.handle.pointer: s for s in held(s for n in nodes for s in n.subscriptions)}
+        p.by_timer = {t.handle.pointer: t for t in held(t for n in nodes for t in n.timers)}
+        p.by_client = {c.handle.pointer: c for c in held(c for n in nodes for c in n.clients)}
+        p.by_service = {s.handle.pointer: s for s in held(s for n in nodes for s in n.services)}
+        p.by_guard = {g.handle.pointer: g for g in held(g for n in nodes for g in n.guards)}
         p.waitables = held((w for n in nodes for w in n.waitables), handle_of=lambda w: w)
         own = [g for g in (self._guard, self._sigint_gc) if g is not None]
         for g in own:
             stack.enter_context(g.handle)
         stack.enter_context(self._context.handle)
-        counts = [len(p.subs), len(p.guards) + len(own), len(p.timers), len(p.clients), len(p.services), 0]
+        counts = [len(p.by_sub), len(p.by_guard) + len(own), len(p.by_timer), len(p.by_client), len(p.by_service), 0]
         for w in p.waitables:
             n = w.get_num_entities()
             counts[0] += n.num_subscriptions
@@ -123,25 +145,17 @@ class LeanExecutor(Executor):
             counts[4] += n.num_services
             counts[5] += n.num_events
         p.ws = _rclpy.WaitSet(*counts, self._context.handle)
-        p.sub_handles = [s.handle for s in p.subs]
-        p.timer_handles = [t.handle for t in p.timers]
-        p.client_handles = [c.handle for c in p.clients]
-        p.service_handles = [s.handle for s in p.services]
-        p.guard_handles = [g.handle for g in p.guards] + [g.handle for g in own]
-        p.by_sub = {s.handle.pointer: s for s in p.subs}
-        p.by_timer = {t.handle.pointer: t for t in p.timers}
-        p.by_client = {c.handle.pointer: c for c in p.clients}
-        p.by_service = {s.handle.pointer: s for s in p.services}
-        p.by_guard = {g.handle.pointer: g for g in p.guards}
-        p.own_guard = self._guard.handle.pointer if self._guard is not None else None
+        p.sub_handles = [s.handle for s in p.by_sub.values()]
+        p.timer_handles = [t.handle for t in p.by_timer.values()]
+        p.client_handles = [c.handle for c in p.by_client.values()]
+        p.service_handles = [s.handle for s in p.by_service.values()]
+        p.guard_handles = [g.handle for g in p.by_guard.values()] + [g.handle for g in own]
+        p.serve = (("subscription", p.by_sub, self._take_all), ("guard_condition", p.by_guard, self._on_guard),
+                   ("client", p.by_client, self._take_responses), ("service", p.by_service, self._serve))
         self._plan_ = p
         return p
 
     # --- spinning ---------------------------------------------------------------------------------
-    def spin(self) -> None:
-        while self._context.ok() and not self._is_shutdown:
-            self._spin_once_impl(None)
-
     def spin_once(self, timeout_sec: float | None = None) -> None:
         self._spin_once_impl(timeout_sec)
 
@@ -204,24 +218,11 @@ class LeanExecutor(Executor):
             except InvalidHandle:
                 continue
             self._run(t.callback)
-        for ptr in ws.get_ready_entities("subscription"):
-            s = p.by_sub.get(ptr)
-            if s is not None:
-                self._take_all(s)
-        for ptr in ws.get_ready_entities("guard_condition"):
-            g = p.by_guard.get(ptr)
-            if g is not None:
-                g._executor_triggered = False
-                if g.callback is not None:
-                    self._run(g.callback)
-        for ptr in ws.get_ready_entities("client"):
-            c = p.by_client.get(ptr)
-            if c is not None:
-                self._take_responses(c)
-        for ptr in ws.get_ready_entities("service"):
-            s = p.by_service.get(ptr)
-            if s is not None:
-                self._serve(s)
+        for kind, by_pointer, serve in p.serve:
+            for ptr in ws.get_ready_entities(kind):
+                entity = by_pointer.get(ptr)
+                if entity is not None:
+                    serve(entity)
         # QoS events (incompatible QoS or type: warnings) last, not first as rclpy has them: a message on the
         # loop's path does not wait for their Python is_ready (~30 us for the controller's 8, cold)
         for w in p.waitables:
@@ -233,28 +234,20 @@ class LeanExecutor(Executor):
     # --- taking ---------------------------------------------------------------------------------
     def _take_all(self, sub) -> None:
         info = sub._callback_type is not Subscription.CallbackType.MessageOnly
-        while True:
-            try:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-            except InvalidHandle:
-                return
-            if got is None:
-                return
+        for got in take_queued(sub, sub.raw):
             if info:
                 self._run(sub.callback, *got)
             else:
                 self._run(sub.callback, got[0])
 
+    def _on_guard(self, gc) -> None:
+        gc._executor_triggered = False
+        if gc.callback is not None:
+            self._run(gc.callback)
+
     def _take_responses(self, client) -> None:
-        while True:
-            try:
-                with client.handle:
-                    header, response = client.handle.take_response(client.srv_type.Response)
-            except InvalidHandle:
-                return
-            if header is None:
-                return
+        for header, response in _drain(client, lambda: client.handle.take_response(client.srv_type.Response),
+                                       lambda got: got[0] is None):
             try:
                 future = client.get_pending_request(header.request_id.sequence_number)
             except KeyError:        # cancelled
@@ -263,14 +256,8 @@ class LeanExecutor(Executor):
             future.set_result(response)
 
     def _serve(self, srv) -> None:
-        while True:
-            try:
-                with srv.handle:
-                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
-            except InvalidHandle:
-                return
-            if header is None:
-                return
+        for request, header in _drain(srv, lambda: srv.handle.service_take_request(srv.srv_type.Request),
+                                      lambda got: got[1] is None):
             if inspect.iscoroutinefunction(srv.callback):
                 async def answer(request=request, header=header, srv=srv):
                     srv.send_response(await srv.callback(request, srv.srv_type.Response()), header)

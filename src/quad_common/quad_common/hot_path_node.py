@@ -28,7 +28,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
 
-from .ros_node import NeverExecuted
+from .ros_node import NeverExecuted, take_queued
 
 # Bound of one wait [ns] while nothing arrives: the loop rechecks the context (a shutdown by a signal
 # handler that did not trigger the SIGINT guard, e.g. rclpy.shutdown from another thread) at this period.
@@ -96,9 +96,7 @@ class HotPath:
         self.wakes += 1
         for k, (sub, handler) in enumerate(self._entries):
             batch = [first[1]] if first is not None and k == first[0] else []
-            with sub.handle:
-                while (m := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
-                    batch.append(m)
+            batch.extend(take_queued(sub, sub.raw))
             if batch:
                 with self.lock:
                     handler(batch)

@@ -27,7 +27,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidHandle
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy_impl
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -35,24 +34,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .config import ConfigError, from_params, param_specs
-from .executor_node import make_executor
+from .executor_node import make_executor, take_queued  # noqa: F401  (take_queued re-exported)
 from .params_file import node_params, parse_value
 from .stamps import set_stamp, stamp_to_s  # noqa: F401  (re-exported for the nodes)
 
-
-def take_queued(sub, raw: bool = False):
-    """Every message ``sub``'s queue holds now, oldest first, as (msg, MessageInfo dict); ``take_message``
-    is what rclpy's executor itself calls (executors.py, _take_subscription). Stops at a subscription
-    destroyed meanwhile (shutdown)."""
-    while True:
-        try:
-            with sub.handle:
-                got = sub.handle.take_message(sub.msg_type, raw)
-        except InvalidHandle:
-            return
-        if got is None:
-            return
-        yield got
 
 
 class NeverExecuted(CallbackGroup):
