@@ -32,6 +32,7 @@ from quad_common import cdr
 from quad_common.executor_node import make_executor
 from quad_common.ros_node import (LATCHED_QOS, MOCAP_QOS, NeverExecuted, latched_qos, quiet_subscription, set_stamp,
                                   stamp_to_s, take_queued)
+from quad_common.stamps import sec_ns_to_s
 
 from .mission import Action, Mission
 
@@ -260,14 +261,17 @@ class MissionNode(Node):
         self.rec = {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
         self.create_subscription(String, "flight_state", self._on_state, LATCHED_QOS)
         # The 75 Hz telemetry without QoS-event handlers (two waitables each in every wake-up's wait set;
-        # the publishers' side still warns). Ground truth, mocap, commands, reference, motors (375
+        # the publishers' side still warns). Ground truth, mocap, commands, reference, motors (425
         # messages per simulated second) stay out of the executor's wait set and are taken in one pass per
         # wake-up of fly()'s loop (take_telemetry; it wakes at least at every /clock): an executor
         # wake-up per message was most of this client's CPU, and with one callback per spin_once the
-        # odometry alone fell behind its publisher's KEEP_LAST 10 on a loaded host (gaps of 0.15 s seen)
-        # (docs/benchmarks.md, "Where the lockstep mission's time goes").
+        # odometry alone fell behind its publisher's KEEP_LAST 10 on a loaded host (gaps of 0.15 s seen).
+        # Taken as CDR bytes (quad_common.cdr): rclpy's conversion of them, an Odometry's two covariance
+        # arrays above all, was then most of what was left (docs/benchmarks.md, "Where the lockstep
+        # mission's time goes").
         quiet = {"event_callbacks": quiet_subscription()}
-        passive = {"event_callbacks": quiet_subscription(), "callback_group": NeverExecuted()}
+        passive = {"event_callbacks": quiet_subscription(), "callback_group": NeverExecuted(), "raw": True}
+        self.malformed_telemetry = 0
         self._telemetry = [
             (self.create_subscription(Odometry, f"/{sim_node}/odom", self._on_odom, 50, **passive), self._on_odom),
             (self.create_subscription(PoseStamped, f"/vrpn_mocap/{rigid_body}/pose", self._on_mocap, MOCAP_QOS,
@@ -304,17 +308,21 @@ class MissionNode(Node):
     def take_telemetry(self) -> None:
         """Every message the passive subscriptions hold, each topic in order (see __init__)."""
         for sub, cb in self._telemetry:
-            for msg, _ in take_queued(sub):
-                cb(msg)
+            for buf, _ in take_queued(sub, raw=True):
+                try:
+                    cb(buf)
+                except cdr.CdrError as e:
+                    self.malformed_telemetry += 1
+                    self.get_logger().warning(f"malformed {sub.topic_name} ignored: {e}", throttle_duration_sec=1.0)
 
     def _on_state(self, m: String) -> None:
         self.state = m.data
         self.rec["state"].append((self.now_s(), m.data))
 
-    def _on_odom(self, m: Odometry) -> None:
-        p, q = m.pose.pose.position, m.pose.pose.orientation
-        self.truth, self.truth_q, self.truth_t = (p.x, p.y, p.z), (q.w, q.x, q.y, q.z), stamp_to_s(m.header.stamp)
-        self.rec["odom"].append((self.truth_t, p.x, p.y, p.z, q.w, q.x, q.y, q.z))
+    def _on_odom(self, buf: bytes) -> None:
+        sec, ns, _frame, _child, p, (qx, qy, qz, qw), _v, _w = cdr.decode_odometry(buf)
+        self.truth, self.truth_q, self.truth_t = p, (qw, qx, qy, qz), sec_ns_to_s(sec, ns)
+        self.rec["odom"].append((self.truth_t, *p, qw, qx, qy, qz))
 
     def _on_transition(self, m: String) -> None:
         self.transitions.append(m.data)
@@ -339,21 +347,23 @@ class MissionNode(Node):
             self.preflight_cli.call_async(Trigger.Request()).add_done_callback(done)
         return self._preflight
 
-    def _on_mocap(self, m: PoseStamped) -> None:
-        self.last_mocap_t = stamp_to_s(m.header.stamp)
+    def _on_mocap(self, buf: bytes) -> None:
+        sec, ns, *_ = cdr.decode_pose_stamped(buf)
+        self.last_mocap_t = sec_ns_to_s(sec, ns)
         self.last_mocap_rx = self.now_s()
 
-    def _on_cmd(self, m: WrenchStamped) -> None:
-        w = m.wrench
-        self.last_command_t = stamp_to_s(m.header.stamp)
-        self.rec["cmd"].append((self.last_command_t, w.force.z, w.torque.x, w.torque.y, w.torque.z))
+    def _on_cmd(self, buf: bytes) -> None:
+        sec, ns, _frame, force, torque = cdr.decode_wrench_stamped(buf)
+        self.last_command_t = sec_ns_to_s(sec, ns)
+        self.rec["cmd"].append((self.last_command_t, force[2], *torque))
 
-    def _on_ref(self, m: PoseStamped) -> None:
-        p = m.pose.position
-        self.rec["ref"].append((stamp_to_s(m.header.stamp), p.x, p.y, p.z))
+    def _on_ref(self, buf: bytes) -> None:
+        sec, ns, _frame, p, _q = cdr.decode_pose_stamped(buf)
+        self.rec["ref"].append((sec_ns_to_s(sec, ns), *p))
 
-    def _on_motors(self, m: JointState) -> None:
-        self.rec["motors"].append((stamp_to_s(m.header.stamp), *m.effort))
+    def _on_motors(self, buf: bytes) -> None:
+        sec, ns, _frame, _names, _pos, _vel, effort = cdr.decode_joint_state(buf)
+        self.rec["motors"].append((sec_ns_to_s(sec, ns), *effort))
 
     # --- actions ------------------------------------------------------------------------------
     def recorder_missing(self, topics) -> list[str]:

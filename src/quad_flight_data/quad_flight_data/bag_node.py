@@ -20,6 +20,7 @@ from rosgraph_msgs.msg import Clock
 
 from quad_common.ros_node import (NeverExecuted, NodeParams, diagnostics, quiet_publisher, quiet_subscription, run_node,
                                   take_queued)
+from quad_common import cdr
 from quad_common.config import ConfigError
 from quad_common.executor_node import make_executor
 
@@ -123,9 +124,7 @@ class RecorderNode(Node):
             t_ns = clock_cdr_ns(data)
             if t_ns is not None and t_ns >= self._next_progress_ns:
                 self._next_progress_ns = t_ns + int(self.params.value.progress_period_s * 1e9)
-                c = Clock()
-                c.clock.sec, c.clock.nanosec = divmod(t_ns, 1_000_000_000)
-                self.pub_progress.publish(c)
+                self.pub_progress.publish(cdr.encode_clock(*divmod(t_ns, 1_000_000_000)))
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():

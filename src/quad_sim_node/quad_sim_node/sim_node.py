@@ -52,6 +52,7 @@ from .simulator import SimNodeParams, Simulator
 
 # Commands are subscribed with room for 10: lockstep matches each pose's command and must not lose one.
 COMMAND_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+MOTOR_NAMES = ("motor1", "motor2", "motor3", "motor4")
 RUNTIME_SETTABLE = ("disturbances.", "mocap.position_noise_m", "mocap.attitude_noise_rad", "mocap.velocity_noise_mps",
                     "mocap.angular_velocity_noise_rps", "mocap.dropout_probability", "mocap.outage_",
                     "mocap.latency_s", "mocap.jitter_s", "command_timeout_s", "lockstep_timeout_s", "realtime_factor")
@@ -76,9 +77,11 @@ class SimNode(Node):
         self.pub_clock = (self.create_publisher(Clock, "/clock", 10, event_callbacks=quiet_publisher())
                           if self.lockstep else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=quiet_publisher())
-        # The loop's messages as CDR bytes both ways (quad_common.cdr: rclpy's conversion was most of their cost)
+        # The loop's messages and the ground truth as CDR bytes (quad_common.cdr: rclpy's conversion was most
+        # of their cost)
         self.create_subscription(WrenchStamped, "command_wrench", self._on_command, COMMAND_SUB_QOS, raw=True)
         self._world_header = cdr.header_prefix(0, 0, p.world_frame_id)
+        self._odom_header = cdr.odometry_prefix(0, 0, p.world_frame_id, f"{p.rigid_body}/base_link")
         self.malformed_commands = 0
         self._waiting_for: tuple[int, int] | None = None
         # lockstep: the recorder's progress (its ~/progress, s on the simulated clock); None: no recorder heard
@@ -184,28 +187,19 @@ class SimNode(Node):
             return
         self._next_odom = t + 1.0 / p.odom_rate_hz
         s = self.sim.state
-        o = Odometry()
-        set_stamp(o.header.stamp, self._epoch + t)
-        o.header.frame_id = p.world_frame_id
-        o.child_frame_id = f"{p.rigid_body}/base_link"
-        o.pose.pose.position.x, o.pose.pose.position.y, o.pose.pose.position.z = s.pos_w
-        q = o.pose.pose.orientation
-        q.w, q.x, q.y, q.z = s.q_wb
-        # Odometry's twist is in child_frame_id: rotate the world velocity into the body.
+        stamp = s_to_sec_ns(self._epoch + t)
+        # Odometry's twist is in child_frame_id: the world velocity rotated into the body (R^T v).
         w, x, y, z = s.q_wb
         vx, vy, vz = s.vel_w
         r = ((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
              (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
              (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))   # R^T
-        o.twist.twist.linear.x, o.twist.twist.linear.y, o.twist.twist.linear.z = (
-            r[0][0] * vx + r[0][1] * vy + r[0][2] * vz, r[1][0] * vx + r[1][1] * vy + r[1][2] * vz,
-            r[2][0] * vx + r[2][1] * vy + r[2][2] * vz)
-        o.twist.twist.angular.x, o.twist.twist.angular.y, o.twist.twist.angular.z = s.omega_b
-        self.pub_odom.publish(o)
-        js = JointState(name=["motor1", "motor2", "motor3", "motor4"],
-                        effort=[float(f) for f in self.sim.motors.thrust_n])
-        js.header.stamp = o.header.stamp
-        self.pub_motors.publish(js)
+        v_b = (r[0][0] * vx + r[0][1] * vy + r[0][2] * vz, r[1][0] * vx + r[1][1] * vy + r[1][2] * vz,
+               r[2][0] * vx + r[2][1] * vy + r[2][2] * vz)
+        self.pub_odom.publish(cdr.encode_odometry(cdr.with_stamp(self._odom_header, *stamp), s.pos_w,
+                                                  (x, y, z, w), v_b, s.omega_b))
+        self.pub_motors.publish(cdr.encode_joint_state(*stamp, "", MOTOR_NAMES, (), (),
+                                                       [float(f) for f in self.sim.motors.thrust_n]))
 
     # --- lockstep ---------------------------------------------------------------------------
     def spin_lockstep(self, executor) -> None:
