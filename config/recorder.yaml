@@ -12,5 +12,5 @@ quad_recorder:
     flush_period_s: 0.2           # MCAP: the open chunk goes to disk this often; a kill -9 loses at most this
     fsync: false                  # true: also survive a power cut (costs an fsync per flush)
     queue_depth: 1000             # per-topic subscription history: a busy recorder drops nothing
-    progress_period_s: 0.01       # ~/progress: how far the bag has got (a lockstep sim waits for it: no loss)
+    progress_period_s: 0.02       # ~/progress: how far the bag has got (a lockstep sim waits for it: no loss)
     take_period_s: 0.02           # all queues in one pass at each /clock and every 20 ms (wall): no wake-up per message (0: one per message)

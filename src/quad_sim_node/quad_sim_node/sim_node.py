@@ -213,18 +213,20 @@ class SimNode(Node):
         while rclpy.ok():
             self._wait_for_recorder(executor)
             samples = self.sim.advance_to_next_event(self.sim.t_s + period)
-            self.publish_clock()
+            # a capture that waits for the driver's next poll (a 75 Hz server, a 100 Hz poll: one poll in
+            # four has no release): step on, without a /clock either (the next step's carries the time on,
+            # 10 ms later): a /clock wakes every node on simulated time, and this one has nothing for them
+            # to act on. Sleeping here cost a third of the lockstep's wall time.
+            polled_soon = not samples and self.sim.mocap.next_release_s < self.sim.t_s + period
+            if not polled_soon:
+                self.publish_clock()
             if samples:
                 self.publish_samples(samples)
             self.publish_truth()         # after the samples: the controller computes meanwhile
             if samples:
                 if _timed_out(executor, lambda: self._matched, self.params.value.lockstep_timeout_s):
                     self.lockstep_timeouts += 1
-            elif self.sim.mocap.next_release_s < self.sim.t_s + period:
-                # a capture waits for the driver's next poll (a 75 Hz server, a 100 Hz poll: one period in
-                # three has no release): step on; sleeping here cost a third of the lockstep's wall time
-                pass
-            else:
+            elif not polled_soon:
                 executor.spin_once(timeout_sec=0.002)   # nothing captured (outage, dropouts): let the rest run
             executor.spin_once(timeout_sec=0.0)
 
