@@ -191,7 +191,16 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
                 pub.publish(m)
                 sent["repeated_stamp"] += 1
         probe.node.create_subscription(PoseStamped, "/vrpn_mocap/quad/pose", echo, BEST_EFFORT)
-        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=5)
+        poses = probe.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=20)
+
+        def newest_good(msgs):
+            # this probe hears its own copies too: the sim's poses are the world-frame, finite, unit ones
+            def ok(m):
+                o, x = m.pose.orientation, m.pose.position
+                return m.header.frame_id == "world" and all(map(math.isfinite, (x.x, x.y, x.z))) \
+                    and abs(o.w * o.w + o.x * o.x + o.y * o.y + o.z * o.z - 1.0) < 1e-6
+            return max((m for m in msgs if ok(m)), key=lambda m: (m.header.stamp.sec, m.header.stamp.nanosec),
+                       default=None)
         state = probe.sub(String, "/flight_state", LATCHED)
         counted: dict[str, int] = {}
 
@@ -207,18 +216,25 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
                 return counted.get("repeated_stamp", 0) + counted.get("stale_stamp", 0) >= 2
             return counted.get(kind, 0) >= 1
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
-        probe.spin(2.0)
-        # Each kind is sent until the controller's /diagnostics has counted one: the controller takes the
-        # newest pose only (best effort, depth 1, as vrpn_mocap), so on a busy host a copy that lands
-        # just before the sim's next pose is replaced unseen ("nearly all arrive" held only on an idle one)
+        # Paced by the flight, not by the wall: one bad message per 0.2 s of simulated time (5 Hz, a
+        # fifteenth of the mocap's 75 Hz, so the good poses still carry the flight), starting 2 s
+        # after FLYING. The lockstep runs 2-11x faster than real time depending on the host and its
+        # load; a wall-time pace either missed the whole FLYING phase (51 s simulated, ~4.6 s wall on a
+        # fast host) or flooded the mocap topic on a slow one.
+        next_s = probe.now_s() + 2.0
+        ended = "the 1000 rounds"
         for k in range(1000):
-            probe.spin(0.05)
+            probe.spin_until(lambda: probe.now_s() >= next_s or state[-1].data != "FLYING", 60, "simulated time")
+            next_s = probe.now_s() + 0.2
             if state[-1].data != "FLYING" or (k >= 40 and all(confirmed(x) for x in sent)):
+                ended = f"round {k} at t={probe.now_s():.2f} s: state {state[-1].data}, counted {counted}"
                 break
             kind = list(sent)[k % len(sent)]
-            if not poses or (k >= 40 and confirmed(kind)):
+            if k >= 40 and confirmed(kind):
                 continue
-            good = poses[-1]
+            good = newest_good(poses)
+            if good is None:
+                continue
             m = PoseStamped()
             m.header.frame_id = "world"
             m.header.stamp = good.header.stamp
@@ -258,7 +274,7 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
     assert s["result"] == "success"
     diag = s["diagnostics"]["sosm_controller: flight"]
     for kind, n in sent.items():
-        assert n > 0
+        assert n > 0, (kind, sent, ended)
         if kind == "repeated_stamp":
             # The echoed copy races the sim's next pose (lockstep publishes it ~2 ms after the
             # command): before it, the copy is a repeated stamp; after it, a stale one (2 of 2 clean-
