@@ -5,6 +5,7 @@ with quad_player; kill -9 of the recorder in mid-flight, then salvage."""
 from __future__ import annotations
 
 import bisect
+import collections
 import json
 import os
 import re
@@ -107,17 +108,19 @@ def test_the_recorded_bag_holds_what_was_published(flight):
     assert np.all(d > 0) and d.max() <= 20_000_000 + 1000 and abs(d.mean() - 13_333_333) < 200_000
     assert np.all(np.diff([t for t, _ in msgs["/clock"]]) >= 0)                          # log time in order
     # Against a second witness: every command the mission client received after the recording started
-    # is in the bag, with the same values bit for bit.
+    # is in the bag, with the same values bit for bit. A stamp may carry two commands: a failsafe's
+    # (stamped from the last pose on, flight_core.command_stamp_s) and the next pose's (seen once, in
+    # a two-suite run: a LEVEL_HOLD for one 10 ms step), so both sides are counted as multisets.
     rec = json.loads((flight / "recording.json").read_text())
-    bag_cmd = {stamp_to_ns(m.header.stamp): (m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.y,
-                                              m.wrench.torque.z) for _, m in msgs["/command_wrench"]}
-    first = min(bag_cmd)
-    seen = [(round(c[0] * 1e9), tuple(c[1:])) for c in rec["cmd"] if round(c[0] * 1e9) >= first]
-    assert len(seen) > 0.5 * len(bag_cmd) > 1500     # a busy mission client misses some (KEEP_LAST)
-    assert all(bag_cmd.get(ns) == v for ns, v in seen)
+    bag_cmd = collections.Counter((stamp_to_ns(m.header.stamp), (m.wrench.force.z, m.wrench.torque.x,
+                                   m.wrench.torque.y, m.wrench.torque.z)) for _, m in msgs["/command_wrench"])
+    first = min(ns for ns, _ in bag_cmd)
+    seen = collections.Counter((round(c[0] * 1e9), tuple(c[1:])) for c in rec["cmd"] if round(c[0] * 1e9) >= first)
+    assert seen.total() > 0.5 * bag_cmd.total() > 1500     # a busy mission client misses some (KEEP_LAST)
+    assert not seen - bag_cmd, sorted(seen - bag_cmd)[:5]
     # the flight's own summary came from this bag
     s = json.loads((flight / "summary.json").read_text())
-    assert s["bag"] == str(bag) and s["bag_summary"]["commands"]["count"] == len(bag_cmd)
+    assert s["bag"] == str(bag) and s["bag_summary"]["commands"]["count"] == bag_cmd.total()
 
 
 def test_replay_through_the_controller_reproduces_every_command(flight, tmp_path):
