@@ -287,6 +287,8 @@ def test_bad_input_is_rejected_counted_and_the_flight_goes_on(tmp_path):
         # original the repeated one - either way one of the two is rejected.
         if kind == "malformed":
             assert int(diag["malformed_poses"]) >= 1, diag
+            # the mission client takes the mocap pose as bytes too: it counts what it could not decode
+            assert s["malformed_telemetry"] >= 1, s["malformed_telemetry"]
             continue
         assert int(diag[f"rejected_{kind}"]) >= 1, (kind, diag)
     rec = json.loads((out / "recording.json").read_text())

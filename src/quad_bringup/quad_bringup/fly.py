@@ -253,7 +253,8 @@ def fly(out: Path, sim_files, ctrl_files, mission_file, domain_id: int | None = 
         group.stop_all(last=("recorder",))
         signal.signal(signal.SIGTERM, old_term)
         rec = node.rec if node is not None else {"odom": [], "ref": [], "cmd": [], "state": [], "motors": []}
-        extra = {"transitions": node.transitions, "diagnostics": node.diagnostics} if node is not None else {}
+        extra = {"transitions": node.transitions, "diagnostics": node.diagnostics,
+                 "malformed_telemetry": node.malformed_telemetry} if node is not None else {}
         if node is not None:
             node.destroy_node()
         if ros_started:
