@@ -52,7 +52,7 @@ from quad_common.stamps import s_to_sec_ns, sec_ns_to_s
 
 from . import input_log
 from .flight_core import Command, ControllerParams, FlightCore
-from .mocap_input import PoseIn, TwistIn
+from .mocap_input import PoseIn, TwistIn, sim_receive_ns
 from .request_log import Request
 from .safety import ARM_CHECKS, VehicleState
 
@@ -170,13 +170,16 @@ class ControllerNode(Node):
     def _rx_ns(self) -> int:
         return self._now_ns() if self._sim_time else time.monotonic_ns()
 
-    def _received(self, info) -> tuple[int, int]:
-        """(rx_ns, now_ns) of a message: when DDS received it, on the receive clock and on the ROS clock
-        (the rmw's received_timestamp, system clock, less the time it then waited in this node's queue).
-        In simulated time the clock stands still while a lockstep sim waits: now."""
+    def _received(self, info, stamp_s: float) -> tuple[int, int]:
+        """(rx_ns, now_ns) of a sample stamped ``stamp_s``: when DDS received it, on the receive clock and
+        on the ROS clock (the rmw's received_timestamp, system clock, less the time it then waited in this
+        node's queue). In simulated time the clock stands still while a lockstep sim waits: now, or the
+        stamp when the step's /clock is still on its way (mocap_input.sim_receive_ns)."""
         now = self._now_ns()
         if self._sim_time:
-            return now, now
+            local_ns = round(self.core.input.stamps.local_s(stamp_s) * 1e9)
+            cap_ns = round(self.core.params.supervisor.level_after_s * 1e9)
+            return sim_receive_ns(now, local_ns, cap_ns), now
         recv = info.get("received_timestamp") if info else None
         waited = max(0, time.time_ns() - recv) if recv else 0
         return time.monotonic_ns() - waited, now - waited
@@ -278,7 +281,7 @@ class ControllerNode(Node):
             self._poses_window += 1
             stamp_s = sec_ns_to_s(sec, ns)
             self._remember(stamp_s, (sec, ns))
-            rx, now = self._received(inf)
+            rx, now = self._received(inf, stamp_s)
             old = k < len(batch) - 1
             cmd = self.core.on_pose(PoseIn(stamp_s, frame_id, pos, (qw, qx, qy, qz)), rx * 1e-9, now * 1e-9, old)
             self._send(cmd, t_in)
@@ -296,7 +299,7 @@ class ControllerNode(Node):
                 continue
             stamp_s = sec_ns_to_s(sec, ns)
             self._remember(stamp_s, (sec, ns))
-            rx, now = self._received(inf)
+            rx, now = self._received(inf, stamp_s)
             old = k < len(batch) - 1
             cmd = self.core.on_twist(TwistIn(stamp_s, frame_id, vel, omega), rx * 1e-9, now * 1e-9, old)
             self._send(cmd, t_in)

@@ -156,6 +156,20 @@ class InputCounters:
                 + sum(n for r, n in self.twist_rejected.items() if r not in ("unused", "superseded")))
 
 
+def sim_receive_ns(clock_ns: int, stamp_local_ns: int, cap_ns: int) -> int:
+    """Receive time [ns] of a sample in simulated time: the ROS clock, or the sample's stamp on the local
+    clock when that is later, by at most ``cap_ns``.
+
+    A lockstep sim publishes a step's /clock before the sample it releases at that stamp, yet the
+    /clock can reach a node after the sample: DDS delivers the two topics independently. Measured
+    2026-12-24: with the host loaded, the controller handled up to 14 poses (150 ms simulated) on a
+    clock held behind them. The watchdog, which measures mocap age on the receive clock, then read
+    "no motion capture for 0.15 s" as soon as that /clock arrived, and held level for one step. The
+    sample cannot have been received before its stamp. ``cap_ns`` bounds what a stamp from the future
+    can do: it delays the watchdog by at most that much."""
+    return clock_ns + min(max(0, stamp_local_ns - clock_ns), cap_ns)
+
+
 def _finite(*vals: float) -> bool:
     isfinite = math.isfinite          # a loop, not all() over a generator: ~2x faster on 8 values
     for v in vals:
