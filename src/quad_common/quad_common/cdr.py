@@ -30,7 +30,6 @@ LE_ID = b"\x00\x01\x00\x00"       # CDR_LE, options 0: what rmw_fastrtps writes
 BE_ID = b"\x00\x00\x00\x00"       # CDR_BE
 _U32 = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}
 _STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
-_HEADER_LEN = struct.Struct("<iiI")       # encode: sec, nanosec, frame_id length
 MAX_STRING = 4096                 # a frame id longer than this is not a frame id
 MAX_SEQUENCE = 4096               # nor a JointState of more joints than this
 
@@ -193,11 +192,11 @@ def odometry_prefix(sec: int, nanosec: int, frame_id: str, child_frame_id: str) 
 def encode_joint_state(sec: int, nanosec: int, frame_id: str, names, position, velocity, effort) -> bytes:
     """sensor_msgs/JointState."""
     out = _unpadded_header(sec, nanosec, frame_id)
-    out += _pad(out, 4) + _U32["<"].pack(len(names))
+    out += _u32_bytes(out, len(names))
     for n in names:
         out += _string_bytes(out, n)
     for a in (position, velocity, effort):
-        out += _pad(out, 4) + _U32["<"].pack(len(a))
+        out += _u32_bytes(out, len(a))
         if a:
             out += _pad(out, 8) + struct.pack(f"<{len(a)}d", *a)
     return out
@@ -211,12 +210,17 @@ def _pad8(buf: bytes) -> bytes:
     return buf + _pad(buf, 8)
 
 
+def _u32_bytes(before: bytes, n: int) -> bytes:
+    """A uint32 (a string's length, a sequence's count) that follows ``before``: its padding and value."""
+    return _pad(before, 4) + _U32["<"].pack(n)
+
+
 def _string_bytes(before: bytes, text: str) -> bytes:
     """A CDR string that follows ``before``: its padding, length, bytes and NUL."""
     f = text.encode("utf-8") + b"\0"
-    return _pad(before, 4) + _U32["<"].pack(len(f)) + f
+    return _u32_bytes(before, len(f)) + f
 
 
 def _unpadded_header(sec: int, nanosec: int, frame_id: str) -> bytes:
-    f = frame_id.encode("utf-8") + b"\0"
-    return LE_ID + _HEADER_LEN.pack(sec, nanosec, len(f)) + f
+    head = LE_ID + _STAMP["<"].pack(sec, nanosec)
+    return head + _string_bytes(head, frame_id)
