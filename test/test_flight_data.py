@@ -11,7 +11,6 @@ import struct
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -189,16 +188,18 @@ WRITER = textwrap.dedent("""
     from quad_flight_data.bag_format import qos
     w = BagWriter(sys.argv[1], storage=sys.argv[2], flush_period_s={flush})
     w.add_topic("/vrpn_mocap/quad/pose", "geometry_msgs/msg/PoseStamped", [qos(False, False)])
+    t0 = time.monotonic_ns()              # the writer's own clock starts here: its first period ends 0.2 s on
     i = 0
     while True:
-        t = time.time_ns()
+        t = t0 + i * {step_ns}  # a message every step, on a clock a stalled process cannot stretch
         print("w", i, t, flush=True)      # before write: the parent knows what may be in the bag
         w.write("/vrpn_mocap/quad/pose", t, pose_cdr(i, t))
         print("ok", i, flush=True)        # after write returned: what must be in it (sqlite3)
-        w.poll()
+        w.poll(now_monotonic_s=t * 1e-9)
         i += 1
-        time.sleep(0.005)
+        time.sleep(0.001)
 """)
+STEP_NS = 5_000_000
 
 
 def _killed_writer(tmp_path: Path, storage: str, flush_s: float, messages: int):
@@ -207,7 +208,7 @@ def _killed_writer(tmp_path: Path, storage: str, flush_s: float, messages: int):
     or not, the child cannot have said). Killed once ``messages`` writes have returned, however long
     that takes on a loaded machine."""
     bag = tmp_path / f"killed_{storage}"
-    src = WRITER.format(path=[str(Path(__file__).parent)] + sys.path, flush=flush_s)
+    src = WRITER.format(path=[str(Path(__file__).parent)] + sys.path, flush=flush_s, step_ns=STEP_NS)
     p = subprocess.Popen([sys.executable, "-c", src, str(bag), storage], stdout=subprocess.PIPE, text=True)
     seen = []
     while sum(1 for ln in seen if ln.startswith("ok ")) < messages:
@@ -240,9 +241,12 @@ def test_kill_9_loses_at_most_the_flush_window_and_salvage_recovers_the_rest(tmp
         # autocommit in WAL: everything write() returned from is on disk; the one in flight may be
         assert len(got_ns) >= returned
     else:
-        # MCAP: what was flushed survives; the open chunk (< flush period of messages) is lost
+        # MCAP: what was flushed survives; the open chunk is lost. poll() flushes at the first message
+        # at least flush_s after the last flush, in the writer's clock (the stamps): the last surviving
+        # message is the last flush's, and whatever came after it spans less than flush_s plus one step
+        # (a kill inside a flush tears that chunk: the previous flush's message is then the last one)
         lost_s = (announced[returned - 1] - got_ns[-1]) * 1e-9
-        assert lost_s <= flush_s + 0.05, lost_s
+        assert 0 <= lost_s < flush_s + STEP_NS * 1e-9, lost_s
         assert not rep.files[0].complete
 
 

@@ -9,6 +9,7 @@ import collections
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from helpers import CONFIG, check_time_base
 from quad_common.stamps import stamp_to_ns
 from quad_flight_data.bag_reader import Bag
 from quad_flight_data.bag_format import BagError
+from quad_flight_data.salvage import salvage
 from ros_helpers import LATCHED, Probe, new_domain_id, ros_env
 
 pytestmark = pytest.mark.timeout(300)
@@ -251,6 +253,14 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
         probe.spin_until(lambda: state and state[-1].data == "FLYING", 120, "FLYING")
         t_flying = stamp_to_ns(clock[-1].clock) if clock else 0
         probe.spin_until(lambda: clock and stamp_to_ns(clock[-1].clock) > t_flying + 5e9, 120, "5 s of flight")
+        # then the recorder's next flush, seen as its storage file growing while it runs (it is never
+        # closed before the kill): a copy of the file as it stands then is what it had put on disk
+        mcap = out / "bag" / "bag_0.mcap"
+        size0 = mcap.stat().st_size
+        probe.spin_until(lambda: mcap.stat().st_size > size0, 120, "a flush of the bag during the flight")
+        snapshot = tmp_path / "on_disk_before_kill" / "bag"
+        snapshot.mkdir(parents=True)
+        shutil.copyfile(mcap, snapshot / "bag_0.mcap")
         pid = next(int(d) for d in os.listdir("/proc") if d.isdigit() and _is_recorder(d, out))
         os.kill(pid, signal.SIGKILL)
         kill_wall = time.monotonic()
@@ -284,13 +294,19 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
     invented = [ns for ns in saved if ns >= lo and witnessed(ns) and ns not in set(pub)]
     assert not invented, invented
     assert set(ns for ns in published if lo <= ns <= saved[-1]) <= set(saved)
+    # what the recorder had flushed before the kill survives it, in order, and the salvaged bag begins
+    # with it (the copy may end inside a chunk being written: salvage keeps the complete ones). How much
+    # came after the last flush, in time, is the writer's rule: flush_period_s on its own clock
+    # (test_flight_data's kill test, exactly); here a busy host stretches it (0.52 s seen with two suites
+    # on 2 cores, 0.3 s idle), so it is a measurement, not a pass criterion
+    rep = salvage(snapshot)
+    with Bag(rep.output) as b:
+        flushed = [stamp_to_ns(b.decode(t, raw).header.stamp) for t, _, raw in b.messages(["/command_wrench"])]
+    assert flushed and saved[:len(flushed)] == flushed, (len(flushed), len(saved))
     lost_s = kill_wall - arrival[saved[-1]]
     lost_commands = sum(1 for ns, t in arrival.items() if ns > saved[-1] and t < kill_wall)
-    # config/recorder.yaml: flush_period_s 0.2, polled every 0.1 s: at most 0.3 s, plus the recorder's
-    # queue when it runs behind (tens of ms). Negative when this witness got the last saved command after
-    # the kill (it runs behind the recorder on a busy host): nothing lost that it could time.
-    assert lost_s < 0.45, lost_s
-    print(f"kill -9: lost the last {lost_s:.3f} s of wall time, {lost_commands} commands")
+    print(f"kill -9: {len(flushed)} commands on disk at the flush before, {len(saved)} salvaged; "
+          f"lost the last {lost_s:.3f} s of wall time, {lost_commands} commands")
 
 
 def _is_recorder(pid: str, out: Path) -> bool:
