@@ -11,6 +11,7 @@ paper-mode flight set keeps ζ 0.36 and 42 ms of delay margin behind it (docs/fl
 """
 import json
 import math
+import signal
 import subprocess
 import sys
 import threading
@@ -149,9 +150,11 @@ def test_injected_unsigned_replayed_and_forged_frames_are_rejected(tmp_path, mon
 def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monkeypatch):
     """kill -9 of the controller in hover: the bridge gets no more commands and sends nothing (a
     command is never resent); the stage holds 0.1 s, ramps to zero by 0.5 s, then minimum pulses
-    and a latched disarm. Tolerance: + 0.15 s for the bridge's 50 ms limit, DDS and the stage's
-    2 ms loop; the actual rotor thrust then follows its 30 ms lag, so "stopped" is < 1 % of the
-    hover thrust. The vehicle must not climb or fly away."""
+    and a latched disarm. Timed from the stage's last pulse frame (its own record, in simulated time:
+    the test's kill and the processes' stalls do not move it); tolerance + 0.15 s: the rotor thrust
+    follows the ramp with a 30 ms lag (7.5 % of hover at the ramp's end, < 1 % some 60 ms later) and
+    the stage's loop period. "Stopped" is < 1 % of the hover thrust. The vehicle must not climb or fly
+    away."""
     killed = {}
 
     def kill(group, node):
@@ -160,6 +163,13 @@ def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monke
             killed["t"] = node.now_s()
             killed["z"] = node.truth[2]
             group.kill("sosm_controller")
+            # and the simulator stalls for 1 s (SIGSTOP: a loaded host's worst, made certain): the stage it
+            # emulates must still fail safe on the vehicle's time, not hold the hover pulses through the
+            # catch-up (it was stepped once per late tick: motors at hover until 1 s after the kill)
+            time.sleep(0.05)
+            group.kill("quad_sim", signal.SIGSTOP)
+            time.sleep(1.0)
+            group.kill("quad_sim", signal.SIGCONT)
             time.sleep(4.0)
             node.mission.failed = "test: controller killed"
         threading.Thread(target=run, daemon=True).start()
@@ -168,7 +178,9 @@ def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monke
     assert "t" in killed, s["reason"]
     t_kill = killed["t"]
     m = np.array(rec["motors"])
-    after = m[m[:, 0] > t_kill + 0.5 + 0.15]
+    sim = s["diagnostics"]["quad_sim: simulator"]
+    t_last_frame = float(sim["stage_last_frame_s"])
+    after = m[m[:, 0] > t_last_frame + 0.5 + 0.15]
     assert len(after) > 50 and np.all(after[:, 1:] < 0.01 * HOVER_PER_MOTOR_N)
     before = m[(m[:, 0] > t_kill - 1.0) & (m[:, 0] < t_kill)]
     assert np.all(before[:, 1:] > 0.5)                                  # it was flying
@@ -177,7 +189,9 @@ def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monke
     assert post[:, 3].max() < killed["z"] + 0.1                         # no climb
     assert post[-1, 3] == pytest.approx(0.0, abs=1e-6)                  # on the ground
     assert math.hypot(post[-1, 1], post[-1, 2]) < 1.0                  # not flown away
-    sim = s["diagnostics"]["quad_sim: simulator"]
+    # the motors followed the stage's pulses all along: the plant's own "no command" stop never stood in
+    # for the stage's failsafe (it did through the stall while the stage was stepped once per late tick)
+    assert int(sim["stale_command_steps"]) == 0
     assert int(sim["stage_failsafe_disarms"]) >= 1 and sim["stage_armed"] == "False"
     assert sim["stage_pulses_us"] == "[1000.0, 1000.0, 1000.0, 1000.0]"        # minimum pulses
 

@@ -53,6 +53,7 @@ from .simulator import SimNodeParams, Simulator
 # Commands are subscribed with room for 10: lockstep matches each pose's command and must not lose one.
 COMMAND_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 MOTOR_NAMES = ("motor1", "motor2", "motor3", "motor4")
+REALTIME_PERIOD_S = 0.002     # realtime mode's tick (wall)
 RUNTIME_SETTABLE = ("disturbances.", "mocap.position_noise_m", "mocap.attitude_noise_rad", "mocap.velocity_noise_mps",
                     "mocap.angular_velocity_noise_rps", "mocap.dropout_probability", "mocap.outage_",
                     "mocap.latency_s", "mocap.jitter_s", "command_timeout_s", "lockstep_timeout_s", "realtime_factor")
@@ -107,9 +108,10 @@ class SimNode(Node):
         self._wall0 = time.monotonic()
         self._epoch = 0.0 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
         self.loop_health = None
+        self._stage_last_frame_s = math.nan      # ROS time [s] of the stage's newest pulse frame
         if not self.lockstep:
-            self.loop_health = StallMeter(0.002)                 # how late the real-time step ran, and why
-            self.create_timer(0.002, self._realtime_step)
+            self.loop_health = StallMeter(REALTIME_PERIOD_S)     # how late the real-time step ran, and why
+            self.create_timer(REALTIME_PERIOD_S, self._realtime_step)
         self.get_logger().info(f"up: {p.mode}, publishing {base}/pose at {p.mocap.rate_hz} Hz, "
                                f"plant step {p.plant_dt_s * 1e3:.1f} ms, motors {p.motors.model}")
 
@@ -234,16 +236,31 @@ class SimNode(Node):
     def _realtime_step(self) -> None:
         self.loop_health.tick()
         target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
-        if self.stage is not None:
-            esc = self.params.value.esc
-            pulses = self.stage.step(self.sim.t_s)
-            self.sim.set_motor_commands([esc.thrust(i, u) for i, u in enumerate(pulses)])
-            if self.stage.counters["pulse_frames"] != self._stage_frames:
-                self._stage_frames = self.stage.counters["pulse_frames"]
-                self.pub_stage.publish(Float64MultiArray(data=pulses))
-        samples = self.sim.advance_to(target)
+        if self.stage is None:
+            samples = self.sim.advance_to(target)
+        else:
+            # The onboard stage runs its own loop beside the vehicle: after a late tick (a stall of this
+            # process) it is stepped through the interval at its firmware's loop period, not once, so that
+            # its link failsafe (hold, ramp, minimum pulses) and watchdog run on the vehicle's time, not
+            # on the stall's
+            period = self.stage.cfg["loop_period_s"]
+            samples = self._stage_step_to(min(target, self.sim.t_s + period))
+            dt = self.params.value.plant_dt_s
+            while self.sim.t_s + dt <= target + 1e-9:
+                samples += self._stage_step_to(min(target, self.sim.t_s + max(period, dt)))
         self.publish_truth()
         self.publish_samples(samples)
+
+    def _stage_step_to(self, t_s: float) -> list:
+        """One stage loop at the present simulated time, then the plant on to ``t_s`` under its pulses."""
+        esc = self.params.value.esc
+        pulses = self.stage.step(self.sim.t_s)
+        self.sim.set_motor_commands([esc.thrust(i, u) for i, u in enumerate(pulses)])
+        if self.stage.counters["pulse_frames"] != self._stage_frames:
+            self._stage_frames = self.stage.counters["pulse_frames"]
+            self._stage_last_frame_s = self._epoch + self.sim.t_s
+            self.pub_stage.publish(Float64MultiArray(data=pulses))
+        return self.sim.advance_to(t_s)
 
     def _publish_diagnostics(self) -> None:
         s = self.sim
@@ -260,6 +277,7 @@ class SimNode(Node):
         if self.stage is not None:
             g, c = self.stage, self.stage.counters
             kv.update({"stage_state": g.state, "stage_armed": str(g.armed), "stage_pulses_us": str(g.pulses_us),
+                       "stage_last_frame_s": f"{self._stage_last_frame_s:.6f}",
                        "stage_frames_received": str(c["frames"]), "stage_lost": str(c["lost"]),
                        "stage_failsafe_disarms": str(c["failsafe_disarms"]),
                        "stage_rearm_acknowledged": str(c["rearm_acknowledged"]), "stage_resets": str(g.resets)})
