@@ -11,3 +11,4 @@ quad_player:
     clock_period_s: 0.01          # /clock also between messages, every 10 ms
     start_delay_s: 1.0            # wall time for subscribers to match before the first message
     exit_at_end: true
+    qos_depth: 0                  # publishers' history: 0 = as recorded (else rosbag2's 10); deeper for slow subscribers

@@ -344,7 +344,7 @@ def test_a_foreign_type_is_read_from_the_bag_and_an_undecodable_topic_is_named(t
 
 def player_params(**kw) -> PlayerParams:
     base = dict(bag_path="x", rate=1.0, start_offset_s=0.0, topics="all", remap="", loop=False,
-                publish_clock=False, clock_period_s=0.01, start_delay_s=0.0, exit_at_end=True)
+                publish_clock=False, clock_period_s=0.01, start_delay_s=0.0, exit_at_end=True, qos_depth=0)
     base.update(kw)
     return PlayerParams(**base)
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 import yaml
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
@@ -183,50 +184,51 @@ def test_timed_replay_keeps_order_and_spacing(flight):
     t_start = meta["starting_time"]["nanoseconds_since_epoch"]        # the offset counts from here
     offset_s, rate = 10.0, 2.0
     want = [(t, stamp_to_ns(m.header.stamp)) for t, m in msgs["/command_wrench"]
-            if t >= t_start + offset_s * 1e9][:300]                 # 300 commands: ~4 s of bag, ~2 s played
+            if t >= t_start + offset_s * 1e9][:600]                 # 600 commands: ~8 s of bag, ~4 s played
     probe = Probe(domain)
     got_clock = probe.sub(Clock, "/clock", 1000)
     got_cmd: list = []
-    arrivals: list[float] = []
+    sent_ns: list[int] = []
 
-    def on_cmd(m):
-        arrivals.append(time.monotonic())
+    def on_cmd(m, info):
+        sent_ns.append(info["source_timestamp"])      # the player's DDS write time: this process's stalls do not move it
         got_cmd.append(m)
     probe.node.create_subscription(WrenchStamped, "/replayed/command_wrench", on_cmd, 1000)
+    # qos_depth: a reliable KEEP_LAST 10 writer (rosbag2's default) drops what a stalled subscriber has not
+    # taken 10 messages (67 ms) later; every message is compared here
     player = subprocess.Popen([Path(PY).parent / "quad_player", "--ros-args", "--params-file",
                                str(CONFIG / "player.yaml"), "-p", f"bag_path:={bag}", "-p", f"rate:={rate}",
                                "-p", f"start_offset_s:={offset_s}", "-p", "topics:=/command_wrench",
                                "-p", "remap:=/command_wrench:=/replayed/command_wrench",
-                               "-p", "publish_clock:=true", "-p", "start_delay_s:=2.0"],
+                               "-p", "publish_clock:=true", "-p", "start_delay_s:=5.0", "-p", "qos_depth:=1000"],
                               env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        probe.spin_until(lambda: len(got_cmd) >= len(want), 60, "replayed commands")
+        probe.spin_until(lambda: len(got_cmd) >= len(want), 120, "replayed commands")
     finally:
         player.send_signal(signal.SIGINT)
         log = player.communicate(timeout=20)[0]
         probe.close()
     assert re.search(r" 0 %: [0-9.]+ of [0-9.]+ s of the bag, 1 messages played", log), log   # how far it is
     # every message, in the recorded order, from the first this subscriber got: it matches the player's
-    # publisher during start_delay_s (2 s), and on a busy host discovery can take longer than that
+    # publisher during start_delay_s (5 s), and on a busy host discovery can take longer than that
     got = [stamp_to_ns(m.header.stamp) for m in got_cmd]
     k0 = [s for _, s in want].index(got[0])
-    assert k0 < 100, k0
+    assert len(want) - k0 >= 300, k0
     want = want[k0:]
     assert got[:len(want)] == [s for _, s in want]
-    # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time, so
-    # the arrivals follow the schedule with slope 1 (rate 1 would give 2, rate 4 0.5); a busy host delays
-    # some of them, and delays early in the run tilt the fit below 1 (0.96 seen with two suites on 2
-    # cores): the bounds tell the rates apart and nothing finer. How closely they
-    # follow it is a measurement, not a pass criterion (idle 2 cores: within 30 ms, median 5 ms, after a
-    # constant ~10 ms delivery delay; 66 ms worst with five other suites on the same 2 cores)
+    # spacing: the recorded log-time intervals, halved (rate 2). The player sleeps to each due time and is
+    # never early; a stall of the player makes the messages due meanwhile late, and the next on time
+    # again. So the slope of its send times against the schedule is 1 wherever it ran (rate 1 would give
+    # 2, rate 4 0.5), and the median of pairwise slopes (Theil-Sen) holds it while less than ~29 % of the
+    # 4 s (> 1 s of stalls) are late. How closely the sends follow the schedule is a measurement.
     rec_t = np.array([(t - want[0][0]) * 1e-9 / rate for t, _ in want])
-    arr = np.array(arrivals[:len(want)]) - arrivals[0]
-    slope = np.polyfit(rec_t, arr, 1)[0]
+    sent = (np.array(sent_ns[:len(want)]) - sent_ns[0]) * 1e-9
+    slope = scipy.stats.theilslopes(sent, rec_t).slope
     assert 0.75 < slope < 1.5, slope
-    err = arr - rec_t
+    err = sent - rec_t
     err -= np.median(err)
-    print(f"replay timing: slope {slope:.3f}, |error| max {np.abs(err).max() * 1e3:.1f} ms, "
-          f"median {np.median(np.abs(err)) * 1e3:.1f} ms")
+    print(f"replay timing (player's send times): slope {slope:.3f}, |error| max {np.abs(err).max() * 1e3:.1f} "
+          f"ms, median {np.median(np.abs(err)) * 1e3:.1f} ms")
     # /clock carries bag time, monotonic, in the played window
     clock = [stamp_to_ns(c.clock) for c in got_clock]
     assert clock and np.all(np.diff(clock) >= 0) and clock[0] >= t_start + offset_s * 1e9 - 1e6

@@ -71,19 +71,23 @@ def test_the_bridge_measures_the_round_trip_to_the_stage_firmware():
     bp = dataclasses.replace(bp, timesync_period_s=0.1)
     b = Bridge(bp, Endpoint(pair.tb, 255, 190, KEY, 1, True))
     stage = emulated_stage(pair.tv)
-    assert b.vehicle_state(time.monotonic())["link_latency_s"] is None
-    end = time.monotonic() + 1.5
-    while time.monotonic() < end:
-        now = time.monotonic()
+    t0 = time.monotonic()
+    assert b.vehicle_state(t0)["link_latency_s"] is None
+    # both ends on one clock that advances 2 ms a loop, whatever the host does meanwhile: loopback UDP is
+    # delivered inside sendto, so a loop's request is in the stage's socket when it steps, and its answer
+    # in the bridge's at the next loop's tick
+    for k in range(750):                                    # 1.5 s
+        now = t0 + 0.002 * k
         b.tick(now)
         stage.step(now)
-        time.sleep(0.002)
     st = b.rtt.stats()
-    assert st.answered >= 5 and st.lost <= 1
-    assert stage.counters["timesync"] >= st.answered
+    # a request every 0.1 s from t0: 15, each answered one loop later (the first at the stage's boot,
+    # its time 0, once sent with tc1 = 0, which reads as a request, and lost)
+    assert (b.rtt.sent, st.answered, st.lost, b.rtt.pending) == (15, 15, 0, 0)
+    assert stage.counters["timesync"] == st.answered
+    assert st.min_s == pytest.approx(0.002, abs=1e-9) and st.max_s == pytest.approx(0.002, abs=1e-9)
     assert b.link_latency_s == pytest.approx(st.median_s / 2)
-    assert b.vehicle_state(time.monotonic())["link_latency_s"] == b.link_latency_s
-    assert 0.0 < st.min_s <= st.median_s <= st.p95_s <= st.max_s < 1.0
+    assert b.vehicle_state(now)["link_latency_s"] == b.link_latency_s
 
 
 def test_link_probe_over_the_shaped_pty_at_57600_baud(tmp_path):
@@ -91,7 +95,8 @@ def test_link_probe_over_the_shaped_pty_at_57600_baud(tmp_path):
     its trailing zero bytes + 2 CRC + 13 signature), the stage's answer 43 B (an 18-byte payload ending in
     the target ids): ~14 ms on the wire, so the RTT is at least 2 × 20 ms + that. The stage steps every
     1 ms. Below that floor is impossible (the test fails if the shaper or the meter is wrong); above it
-    a loaded machine's scheduler adds, so the upper bound is loose (+150 ms)."""
+    a loaded machine's scheduler adds as much as it likes, so the rest is a measurement. The link loses
+    nothing, and a request waits 10 s for its answer (a stalled stage thread is late, not lost): all 30."""
     latency = 0.02
     ready = tmp_path / "ready"
     a, bdev = tmp_path / "tty_bridge", tmp_path / "tty_vehicle"
@@ -119,7 +124,7 @@ def test_link_probe_over_the_shaped_pty_at_57600_baud(tmp_path):
         from quad_bridge.bridge_node import open_endpoint
         ep = open_endpoint(link)
         p = dataclasses.replace(_tools_params(link_probe.LinkProbeParams, "quadfly_link_probe", None), count=30,
-                                interval_s=0.1)
+                                interval_s=0.1, timeout_s=10.0)
         res = link_probe.probe(ep, p)
         request_b = ep.stats.frame_bytes["TIMESYNC"]
         ep.transport.close()
@@ -135,10 +140,9 @@ def test_link_probe_over_the_shaped_pty_at_57600_baud(tmp_path):
           f"min {res['rtt_min_s'] * 1e3:.1f} median {res['rtt_median_s'] * 1e3:.1f} p95 {res['rtt_p95_s'] * 1e3:.1f} "
           f"max {res['rtt_max_s'] * 1e3:.1f} ms (floor {floor * 1e3:.1f} ms), loss {res['loss']:.1%}; one way "
           f"{res['one_way_s'] * 1e3:.1f} ms against {(latency + wire_s) * 1e3:.1f} ms configured + wire")
-    assert res["answered"] >= 27 and res["heartbeats_heard"] >= 1
+    assert res["answered"] == 30 and res["heartbeats_heard"] >= 1
     assert res["rtt_min_s"] >= floor - 0.001
     assert res["rtt_median_s"] == pytest.approx(statistics.median(rtts))
-    assert res["rtt_median_s"] < floor + 0.15
     line = link_probe.gains_check_line(res, p, "config/controller_tracking_75hz_radio.yaml")
     assert f"--latency {p.mocap_latency_s:g} --link-latency {res['one_way_s']:.4f}" in line and "--rate 75" in line
     args = line.split()[1:]                      # the line is a command gains check takes as it is

@@ -155,7 +155,8 @@ class Stage:
             tc1, ts1, tsys, tcomp = f.fields()
             if tc1 == 0 and tsys in (0, self.sysid):       # a request: answer with our time [ns]
                 self.counters["timesync"] += 1
-                self._send(mav.TIMESYNC, (self.t_us * 1000, ts1, f.sysid, f.compid))
+                # tc1 0 marks a request on the wire: at boot (t_us 0) our time is sent as 1 ns
+                self._send(mav.TIMESYNC, (max(1, self.t_us * 1000), ts1, f.sysid, f.compid))
         elif m == mav.PING:
             t, seq, tsys, tcomp = f.fields()
             if tsys == 0 and tcomp == 0:                    # a request (an answer names its target)

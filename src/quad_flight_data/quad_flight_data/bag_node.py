@@ -198,6 +198,7 @@ class PlayerNode(Node):
                                           "is not installed")
                 continue
             reliable, latched, depth, note = publisher_qos(meta.offered_qos)
+            depth = p.qos_depth or depth
             if note:
                 self.get_logger().warning(f"{topic}: {note}")
             out = self.schedule.out_topic(topic)

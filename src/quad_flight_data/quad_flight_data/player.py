@@ -32,6 +32,9 @@ class PlayerParams(Validated):
     start_delay_s: float = param("wall time to wait before the first message (lets subscribers match)", "s",
                                  lo=0.0, hi=60.0)
     exit_at_end: bool = param("the node exits when the bag has been played (never with loop)")
+    qos_depth: int = param("publishers' history depth (0: the recorded KEEP_LAST depth, else rosbag2's default, "
+                           "10); a reliable subscriber that falls further behind misses messages", "",
+                           lo=0, hi=100000)
 
     def _validate(self) -> None:
         if not self.bag_path.strip():
