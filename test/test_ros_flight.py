@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from helpers import CONFIG, ctrl_params, mission_params, sim_params
 from quad_bringup.flight_offline import OfflineFlight
 from quad_bringup.processes import NodeSpec, ProcessGroup
+from quad_common.stamps import stamp_to_ns
 from ros_helpers import BEST_EFFORT, LATCHED, Probe, finite, new_domain_id, ros_env
 
 pytestmark = pytest.mark.timeout(300)
@@ -134,7 +135,11 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
         assert probe.call(Trigger, "takeoff", Trigger.Request()).success
         probe.spin_until(lambda: any("FLYING/NONE: take-off height reached" in t.data for t in trans), 60, "FLYING")
         probe.spin_until(lambda: any("MOTORS_OFF" in t.data for t in trans), 120, "motors off")
-        probe.spin(2.0)
+        # then 2 s of simulated time (a fall from 1 m takes 0.45 s), counted on the ground truth's stamps
+        t_off = float(next(t.data for t in trans if "MOTORS_OFF" in t.data).split()[0][2:])
+        probe.spin_until(lambda: odom and motors and min(stamp_to_ns(odom[-1].header.stamp),
+                                                       stamp_to_ns(motors[-1].header.stamp)) >= (t_off + 2.0) * 1e9,
+                         120, "2 s after motors off")
         last = max(p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses)
         times = {}
         for t in trans:

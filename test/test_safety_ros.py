@@ -43,8 +43,10 @@ class Lockstep:
         self.poses = p.sub(PoseStamped, "/vrpn_mocap/quad/pose", BEST_EFFORT, keep=10)
         self.trans = p.sub(String, "/sosm_controller/transitions", LATCHED)
         self.requests = p.sub(String, "/sosm_controller/requests", LATCHED)
-        self.odom = p.sub(Odometry, "/quad_sim/odom", 50)
-        self.motors = p.sub(JointState, "/quad_sim/motors", 50)
+        # ground truth, every sample: the lockstep does not wait for this probe, and at 10x a reader
+        # history of 50 is 50 ms of a stalled test process; 5000 is 50 s of simulated time
+        self.odom = p.sub(Odometry, "/quad_sim/odom", 5000)
+        self.motors = p.sub(JointState, "/quad_sim/motors", 5000)
         self.pub_pose = p.node.create_publisher(PoseStamped, "command_pose", 10)
 
     def fly(self):
@@ -81,10 +83,13 @@ class Lockstep:
         return next(json.loads(r.data) for r in self.requests[n:] if json.loads(r.data)["request"] == "command_pose")
 
     def set_sim(self, name, value):
+        """Set a sim parameter; the simulated time before the request went out (the probe's clock trails
+        the sim's: the change took effect after it, however late the answer came)."""
         req = SetParameters.Request(parameters=[ParamMsg(name=name, value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=list(value)))])
+        t_before = self.probe.now_s()
         assert self.probe.call(SetParameters, "/quad_sim/set_parameters", req).results[0].successful
-        return self.probe.now_s()
+        return t_before
 
     def close(self):
         self.probe.close()
@@ -142,7 +147,7 @@ def test_a_flip_over_dds_ends_motors_off_within_half_a_second(tmp_path):
         ls.wait_sim(1.0)
         t_crash, crash = ls.transition("EMERGENCY")
         assert "crash: " in crash, crash
-        onset = min(stamp(o) for o in ls.odom if stamp(o) > t_set - 0.5
+        onset = min(stamp(o) for o in ls.odom if stamp(o) > t_set
                     and math.sqrt(sum(v * v for v in (o.twist.twist.angular.x, o.twist.twist.angular.y,
                                                       o.twist.twist.angular.z))) > 1.0)
         off = min(stamp(m) for m in ls.motors if stamp(m) > t_crash and max(m.effort) < 0.01 * HOVER_PER_MOTOR_N)
