@@ -41,11 +41,13 @@ def dask_cluster(tmp_path_factory):
                                "--scheduler-file", str(sched_file)], env=env, start_new_session=True,
                               stdout=open(d / "scheduler.log", "w"), stderr=subprocess.STDOUT)]
     try:
-        t0 = time.monotonic()
-        while not sched_file.exists() and time.monotonic() - t0 < 60:
-            time.sleep(0.2)
-        assert sched_file.exists(), (d / "scheduler.log").read_text()
-        address = json.loads(sched_file.read_text())["address"]
+        t0, address = time.monotonic(), None
+        while address is None and time.monotonic() - t0 < 60:       # the file can be seen half written
+            try:
+                address = json.loads(sched_file.read_text())["address"]
+            except (OSError, ValueError, KeyError):
+                time.sleep(0.2)
+        assert address, (d / "scheduler.log").read_text()
         procs.append(subprocess.Popen([str(BIN / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
                                        "--no-dashboard", "--host", "127.0.0.1"], env=env, start_new_session=True,
                                       stdout=open(d / "worker.log", "w"), stderr=subprocess.STDOUT))

@@ -204,7 +204,8 @@ def test_qos_event_waitable_calls_back(ros):
 def test_shutdown_from_another_thread_ends_spin(ros):
     ctx, ex, node = ros
     n = node("stop")
-    n.create_timer(0.05, lambda: None)
+    spinning = threading.Event()
+    n.create_timer(0.05, spinning.set)        # the shutdown lands inside spin(), not before it
     ended = []
 
     def run():
@@ -215,7 +216,7 @@ def test_shutdown_from_another_thread_ends_spin(ros):
         ended.append(True)
     t = threading.Thread(target=run, daemon=True)
     t.start()
-    time.sleep(0.2)
+    assert spinning.wait(60)
     rclpy.shutdown(context=ctx)
     t.join(BOUND_S)
     assert ended == [True], "spin() did not return after rclpy.shutdown"

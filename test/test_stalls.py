@@ -39,11 +39,14 @@ def test_real_clocks_a_sleep_uses_no_cpu_and_a_spin_does():
     assert m.max_gap_s >= 0.1 and m.stalls == 1
     assert m.max_gap_cpu_s < 0.05            # sleeping: the thread's CPU clock stands (well under 0.05 s)
     assert m.stalls_blocked + m.stalls_waiting == 1      # a sleep is not busy (waiting: woken on a busy host)
+    m.close()
+    m = StallMeter(0.001, stall_s=0.01, watch_gc=False)      # its only gap the spin's (a loaded host can
+    m.tick()                                                # stretch the sleep past the spin's 0.15 s)
     t0 = time.thread_time()
     while time.thread_time() - t0 < 0.15:
         pass
     m.tick()
-    assert m.max_gap_s >= 0.15 and m.max_gap_cpu_s >= 0.15 and m.stalls == 2
+    assert m.max_gap_s >= 0.15 and m.max_gap_cpu_s >= 0.15 and m.stalls == 1
     m.close()
 
 
