@@ -114,8 +114,10 @@ STALLS = {
                "ros_node.run_node(lambda: Node('stuck'), 'stuck', spin=spin)\n",
                ["the stop stalled for 1 s", "in spin"]),
     # the teardown blocks in C with the GIL held (as rclpy's calls into rcl/rmw do): no Python thread runs
-    # again, only faulthandler's C watchdog can end it (the realtime sim that outlived SIGINT by 20 s)
-    "gil held in C": ("def spin(n):\n"
+    # again, only faulthandler's C watchdog can end it (the realtime sim that outlived SIGINT by 20 s).
+    # The Python timer is silenced here: on a loaded host it could fire before hold_gil was reached
+    "gil held in C": ("ros_node._StallGuard._fire = lambda self: None\n"
+                      "def spin(n):\n"
                       "    try:\n"
                       "        print('spinning', flush=True)\n"
                       "        while True:\n"
