@@ -153,6 +153,32 @@ class StageThread:
         self.sock.close()
 
 
+class SteppedStage:
+    """The same firmware and socket, stepped every 2 ms by the tool's own sleep, on one clock with the
+    tool and the bridge: loopback UDP is delivered inside sendto, so what either end sent is there at the
+    other's next step, and a stalled test machine changes nothing (the stage's own hold and ramp stand)."""
+
+    def __init__(self):
+        self.sock = UdpTransport(("127.0.0.1", 0), None)
+        self.stage = EmulatedStage(stage_cfg(), sim_params().stage_board, self.sock, KEY)
+        self.outputs = []
+        self.t = 1000.0
+
+    def clock(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        end = self.t + dt
+        while self.t < end:
+            self.t = min(end, self.t + 0.002)
+            u = self.stage.step(self.t)
+            if not self.outputs or self.outputs[-1] != u:
+                self.outputs.append(u)
+
+    def close(self):
+        self.sock.close()
+
+
 def bridge_to(stage_port):
     lp = dataclasses.replace(BP.link, udp_local="127.0.0.1:0", udp_remote=f"127.0.0.1:{stage_port}")
     tb = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", stage_port))
@@ -164,11 +190,12 @@ MT = motor_test.MotorTestParams(max_pulse_us=1300.0, max_duration_s=10.0, frame_
 
 
 def test_motor_test_spins_each_motor_alone_through_the_link_and_the_stage():
-    st = StageThread()
+    st = SteppedStage()
     b = bridge_to(st.sock.local_port)
     try:
-        b.tick(time.monotonic())                 # its first heartbeat gives the stage a signing time
-        rep = motor_test.run(b, MT, [1, 2, 3, 4], 1150.0, 0.4, confirm=lambda: True, log=lambda s: None)
+        b.tick(st.clock())                       # its first heartbeat gives the stage a signing time
+        rep = motor_test.run(b, MT, [1, 2, 3, 4], 1150.0, 0.4, confirm=lambda: True, log=lambda s: None,
+                             clock=st.clock, sleep=st.sleep)
     finally:
         st.close()
         b.ep.transport.close()
