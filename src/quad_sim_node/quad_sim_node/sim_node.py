@@ -163,8 +163,8 @@ class SimNode(Node):
 
     def _wait_for_recorder(self, executor) -> None:
         """Lockstep: hold the simulated time while the recorder is more than lockstep_recorder_max_lag_s
-        behind it. Bounded: after lockstep_timeout_s of silence the recorder is taken as gone (killed, or
-        not recording /clock) and the flight goes on without it until it reports again."""
+        behind it. Bounded: after lockstep_recorder_timeout_s of silence the recorder is taken as gone
+        (killed, or not recording /clock) and the flight goes on without it until it reports again."""
         p = self.params.value
         if p.lockstep_recorder_max_lag_s <= 0.0 or self._recorder_t is None or self._recorder_lost:
             return
@@ -173,11 +173,11 @@ class SimNode(Node):
         if caught_up():
             return
         self.recorder_waits += 1
-        if _timed_out(executor, caught_up, p.lockstep_timeout_s):
+        if _timed_out(executor, caught_up, p.lockstep_recorder_timeout_s):
             self.recorder_timeouts += 1
             self._recorder_lost = True
-            self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s "
-                                      f"behind and silent for {p.lockstep_timeout_s} s: no longer waiting for it")
+            self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s behind "
+                                      f"and silent for {p.lockstep_recorder_timeout_s} s: no longer waiting for it")
 
     def publish_clock(self) -> None:
         self.pub_clock.publish(cdr.encode_clock(*s_to_sec_ns(self._epoch + self.sim.t_s)))

@@ -135,9 +135,11 @@ class SimNodeParams(SimParams):
     lockstep_timeout_s: float = param("lockstep: wall time to wait for the command of a pose before stepping on",
                                       "s", lo=0.001, hi=60.0)
     lockstep_recorder_max_lag_s: float = param("lockstep: before each step, wait while the recorder's ~/progress is "
-                                               "this far behind the simulated time (0: never wait); a recorder "
-                                               "silent for lockstep_timeout_s is no longer waited for until it "
-                                               "reports again", "s", lo=0.0, hi=10.0)
+                                               "this far behind the simulated time (0: never wait)", "s",
+                                               lo=0.0, hi=10.0)
+    lockstep_recorder_timeout_s: float = param("lockstep: a recorder that has not caught up within this (wall time) "
+                                               "is taken as gone (killed, or not recording /clock) and no longer "
+                                               "waited for until it reports again", "s", lo=0.001, hi=600.0)
     lockstep_recorder_topic: str = param("lockstep: the recorder's progress topic (rosgraph_msgs/Clock)")
     realtime_factor: float = param("realtime mode: simulated seconds per wall second", "", lo=0.01, hi=100.0)
     odom_rate_hz: float = param("rate of the ground-truth odometry", "Hz", lo=1.0, hi=1000.0)
