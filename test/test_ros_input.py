@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from helpers import CONFIG, ROOT
+from quad_common.ros_node import MOCAP_QOS
 from ros_helpers import new_domain_id, ros_env
 
 pytestmark = pytest.mark.timeout(400)
@@ -54,5 +55,9 @@ def test_short_mission_against_the_driver_conventions(tmp_path, case):
     if not twist:
         assert d["velocity_source"] == "pose_difference" and int(d["twists"]) == 0, d
     else:
-        # auto: the poses before the first twist arrived were taken with pose differences (while disarmed)
-        assert d["velocity_source"] == "twist" and 0 <= accepted - int(d["paired_twists"]) <= 5, d
+        # auto: the poses before the first twist arrived were taken with pose differences (1 here on an idle
+        # host; how many depends on when the sim's twist publisher, made at its first sample as vrpn_mocap
+        # makes it, is discovered). The switch is at the first twist taken: the twists of that one take
+        # (at most the subscription's depth, 5) are the only ones unused
+        assert d["velocity_source"] == "twist" and accepted - int(d["paired_twists"]) >= 0, d
+        assert 1 <= int(d["twist_rejected_unused"]) <= MOCAP_QOS.depth, d
