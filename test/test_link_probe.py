@@ -18,6 +18,7 @@ from quad_bridge.bridge import Bridge
 from quad_bridge.link_latency import RttMeter, percentile
 from quad_bridge.mavlink_link import Endpoint, open_transport, write_key_file
 from quad_sim_node.pwm_stage import EmulatedStage, firmware_config
+from stage_helpers import SequencedUdp
 
 KEY = bytes(range(32))
 
@@ -67,16 +68,16 @@ def test_the_bridge_measures_the_round_trip_to_the_stage_firmware():
     """In flight, one TIMESYNC every timesync_period_s (0.05 s here); the firmware answers; the bridge's
     one-way estimate is half the median RTT it measured, and vehicle_state carries it."""
     pair = UdpPair()
+    tb, tv = SequencedUdp.pair(pair.tb, pair.tv)
     bp = config.load_bridge([CONFIG / "bridge.yaml"])
     bp = dataclasses.replace(bp, timesync_period_s=0.1)
-    b = Bridge(bp, Endpoint(pair.tb, 255, 190, KEY, 1, True))
-    stage = emulated_stage(pair.tv)
+    b = Bridge(bp, Endpoint(tb, 255, 190, KEY, 1, True))
+    stage = emulated_stage(tv)
     t0 = time.monotonic()
     assert b.vehicle_state(t0)["link_latency_s"] is None
-    # both ends on one clock that advances 2 ms a loop, whatever the host does meanwhile: loopback UDP is
-    # delivered inside sendto (as a rule: the kernel may leave it to ksoftirqd, a thread like any other),
-    # so a loop's request is in the stage's socket when it steps, and its answer in the bridge's at the
-    # next loop's tick
+    # both ends on one clock that advances 2 ms a loop, whatever the host does meanwhile; each end reads
+    # only once all the other has sent is in (SequencedUdp), so a loop's request is read by the stage as
+    # it steps, and its answer by the bridge at the next loop's tick: 2 ms, every one
     for k in range(750):                                    # 1.5 s
         now = t0 + 0.002 * k
         b.tick(now)
@@ -86,7 +87,7 @@ def test_the_bridge_measures_the_round_trip_to_the_stage_firmware():
     # its time 0, once sent with tc1 = 0, which reads as a request, and lost)
     assert (b.rtt.sent, st.answered, st.lost, b.rtt.pending) == (15, 15, 0, 0)
     assert stage.counters["timesync"] == st.answered
-    assert st.min_s == pytest.approx(0.002, abs=1e-9) and st.median_s == pytest.approx(0.002, abs=1e-9)
+    assert st.min_s == pytest.approx(0.002, abs=1e-9) and st.max_s == pytest.approx(0.002, abs=1e-9)
     assert b.link_latency_s == pytest.approx(st.median_s / 2)
     assert b.vehicle_state(now)["link_latency_s"] == b.link_latency_s
 

@@ -18,7 +18,7 @@ from quad_bringup import calibration, config, firmware_install, motor_test
 from quad_bridge.bridge import Bridge
 from quad_bridge.mavlink_link import Endpoint, UdpTransport, write_key_file
 from quad_sim_node.pwm_stage import FIRMWARE_DIR, EmulatedStage, StageParams
-from stage_helpers import KEY, stage_cfg
+from stage_helpers import KEY, SequencedUdp, stage_cfg
 
 BP = config.load_bridge([CONFIG / "bridge.yaml"])
 CAL = calibration.CalibrationParams(zero_thrust_n=0.01, min_points_per_motor=8, max_rms_residual_n=0.05,
@@ -154,12 +154,14 @@ class StageThread:
 
 
 class SteppedStage:
-    """The same firmware and socket, stepped every 2 ms by the tool's own sleep, on one clock with the
-    tool and the bridge: loopback UDP is delivered inside sendto, so what either end sent is there at the
-    other's next step, and a stalled test machine changes nothing (the stage's own hold and ramp stand)."""
+    """The same firmware on a loopback socket pair, stepped every 2 ms by the tool's own sleep, on one
+    clock with the tool and the bridge; each end reads once all the other sent is in (SequencedUdp), so
+    a stalled test machine changes nothing (the stage keeps its own hold and ramp)."""
 
     def __init__(self):
-        self.sock = UdpTransport(("127.0.0.1", 0), None)
+        vehicle = UdpTransport(("127.0.0.1", 0), None)
+        bridge = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", vehicle.local_port))
+        self.bridge_transport, self.sock = SequencedUdp.pair(bridge, vehicle)
         self.stage = EmulatedStage(stage_cfg(), sim_params().stage_board, self.sock, KEY)
         self.outputs = []
         self.t = 1000.0
@@ -179,9 +181,9 @@ class SteppedStage:
         self.sock.close()
 
 
-def bridge_to(stage_port):
+def bridge_to(stage_port, tb=None):
     lp = dataclasses.replace(BP.link, udp_local="127.0.0.1:0", udp_remote=f"127.0.0.1:{stage_port}")
-    tb = UdpTransport(("127.0.0.1", 0), ("127.0.0.1", stage_port))
+    tb = tb or UdpTransport(("127.0.0.1", 0), ("127.0.0.1", stage_port))
     return Bridge(dataclasses.replace(BP, link=lp), Endpoint(tb, 255, 190, KEY, 1, require_signed=True))
 
 
@@ -191,7 +193,7 @@ MT = motor_test.MotorTestParams(max_pulse_us=1300.0, max_duration_s=10.0, frame_
 
 def test_motor_test_spins_each_motor_alone_through_the_link_and_the_stage():
     st = SteppedStage()
-    b = bridge_to(st.sock.local_port)
+    b = bridge_to(st.sock.local_port, st.bridge_transport)
     try:
         b.tick(st.clock())                       # its first heartbeat gives the stage a signing time
         rep = motor_test.run(b, MT, [1, 2, 3, 4], 1150.0, 0.4, confirm=lambda: True, log=lambda s: None,
