@@ -9,7 +9,7 @@ quad_recorder:
     discovery_period_s: 0.2       # new topics are picked up within this
     split_max_duration_s: 0.0     # a new storage file every N s of log time (0: one file)
     split_max_bytes: 0            # ... or at N bytes (0: no limit)
-    flush_period_s: 0.2           # MCAP: the open chunk goes to disk this often; a kill -9 loses at most this
+    flush_period_s: 0.2           # MCAP: the open chunk goes to disk this often (polled every 0.1 s); a kill -9 loses about this
     fsync: false                  # true: also survive a power cut (costs an fsync per flush)
     queue_depth: 1000             # per-topic subscription history: a busy recorder drops nothing
     progress_period_s: 0.02       # ~/progress: how far the bag has got (a lockstep sim waits for it: no loss)

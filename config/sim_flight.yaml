@@ -7,7 +7,7 @@ quad_sim:
     mode: lockstep                # lockstep (deterministic, CI) | realtime
     lockstep_timeout_s: 0.5       # wall time to wait for the command of a pose before stepping on
     lockstep_recorder_max_lag_s: 0.05   # wait for the recorder (quad_recorder ~/progress): at most 50 ms behind, no loss
-    lockstep_recorder_timeout_s: 5.0    # a recorder silent this long (wall) is gone (killed): the flight goes on without it.
+    lockstep_recorder_timeout_s: 5.0    # a recorder not caught up within this (wall) is gone (killed): the flight goes on without it.
                                         # Not lockstep_timeout_s: a recorder stalled 1-2 s on a loaded host (it writes to disk)
                                         # would be left behind and lose what its queues cannot hold
     lockstep_recorder_topic: /quad_recorder/progress

@@ -242,11 +242,12 @@ def test_kill_9_loses_at_most_the_flush_window_and_salvage_recovers_the_rest(tmp
         assert len(got_ns) >= returned
     else:
         # MCAP: what was flushed survives; the open chunk is lost. poll() flushes at the first message
-        # at least flush_s after the last flush, in the writer's clock (the stamps): the last surviving
-        # message is the last flush's, and whatever came after it spans less than flush_s plus one step
-        # (a kill inside a flush tears that chunk: the previous flush's message is then the last one)
+        # at least flush_s after the last flush, in the writer's clock (the stamps; in float seconds, so
+        # an exact 0.2 s can round to one step later): the last surviving message is the last flush's,
+        # and whatever came after it spans at most flush_s plus one step (a kill inside a flush tears
+        # that chunk: the previous flush's message is then the last one)
         lost_s = (announced[returned - 1] - got_ns[-1]) * 1e-9
-        assert 0 <= lost_s < flush_s + STEP_NS * 1e-9, lost_s
+        assert 0 <= lost_s <= flush_s + STEP_NS * 1e-9 + 1e-6, lost_s
         assert not rep.files[0].complete
 
 

@@ -299,7 +299,7 @@ def test_kill_9_of_the_recorder_mid_flight_is_salvaged(tmp_path):
     # what the recorder had flushed before the kill survives it, in order, and the salvaged bag begins
     # with it (the copy may end inside a chunk being written: salvage keeps the complete ones). How much
     # came after the last flush, in time, is the writer's rule: flush_period_s on its own clock
-    # (test_flight_data's kill test, exactly); here a busy host stretches it (0.52 s seen with two suites
+    # (test_flight_data's kill test, exactly), polled every 0.1 s here; a busy host stretches it (0.52 s seen with two suites
     # on 2 cores, 0.3 s idle), so it is a measurement, not a pass criterion
     rep = salvage(snapshot)
     with Bag(rep.output) as b:

@@ -192,8 +192,10 @@ def test_controller_killed_mid_flight_the_stage_stops_the_motors(tmp_path, monke
     m = np.array(rec["motors"])
     sim = s["diagnostics"]["quad_sim: simulator"]
     t_last_frame = float(sim["stage_last_frame_s"])
+    # At least 0.1 s of them: the flight can end at its crash detection soon after (the vehicle falls), and
+    # the stall's catch-up reaches the mission client as a burst its telemetry queue (50) does not all keep
     after = m[m[:, 0] > t_last_frame + 0.5 + 0.15]
-    assert len(after) > 50 and np.all(after[:, 1:] < 0.01 * HOVER_PER_MOTOR_N)
+    assert len(after) >= 10 and np.all(after[:, 1:] < 0.01 * HOVER_PER_MOTOR_N), len(after)
     before = m[(m[:, 0] > t_kill - 1.0) & (m[:, 0] < t_kill)]
     assert np.all(before[:, 1:] > 0.5)                                  # it was flying
     o = np.array(rec["odom"])

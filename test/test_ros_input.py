@@ -10,7 +10,6 @@ import sys
 import pytest
 
 from helpers import CONFIG, ROOT
-from quad_common.ros_node import MOCAP_QOS
 from ros_helpers import new_domain_id, ros_env
 
 pytestmark = pytest.mark.timeout(400)
@@ -55,9 +54,11 @@ def test_short_mission_against_the_driver_conventions(tmp_path, case):
     if not twist:
         assert d["velocity_source"] == "pose_difference" and int(d["twists"]) == 0, d
     else:
-        # auto: the poses before the first twist arrived were taken with pose differences (1 here on an idle
+        # auto: the poses before the first twist arrived were taken with pose differences (1 on an idle
         # host; how many depends on when the sim's twist publisher, made at its first sample as vrpn_mocap
-        # makes it, is discovered). The switch is at the first twist taken: the twists of that one take
-        # (at most the subscription's depth, 5) are the only ones unused
-        assert d["velocity_source"] == "twist" and accepted - int(d["paired_twists"]) >= 0, d
-        assert 1 <= int(d["twist_rejected_unused"]) <= MOCAP_QOS.depth, d
+        # makes it, is discovered: a measurement). The twist that switched the source is unused (pairing
+        # starts with the next pose), and every twist is paired, rejected for a reason, or waiting
+        print(f"auto: {accepted - int(d['paired_twists'])} poses on pose differences before the first twist")
+        tw_rejected = sum(int(v) for k, v in d.items() if k.startswith("twist_rejected_"))
+        assert d["velocity_source"] == "twist" and int(d["twist_rejected_unused"]) >= 1, d
+        assert int(d["twists"]) == int(d["paired_twists"]) + tw_rejected + int(d["waiting_poses_twists"].split("/")[1]), d

@@ -241,8 +241,7 @@ class SimNode(Node):
         else:
             # The onboard stage runs its own loop beside the vehicle: after a late tick (a stall of this
             # process) it is stepped through the interval at its firmware's loop period, not once, so that
-            # its link failsafe (hold, ramp, minimum pulses) and watchdog run on the vehicle's time, not
-            # on the stall's
+            # its link failsafe (hold, ramp, minimum pulses) runs on the vehicle's time, not the stall's
             period = self.stage.cfg["loop_period_s"]
             samples = self._stage_step_to(min(target, self.sim.t_s + period))
             dt = self.params.value.plant_dt_s
@@ -252,7 +251,8 @@ class SimNode(Node):
         self.publish_samples(samples)
 
     def _stage_step_to(self, t_s: float) -> list:
-        """One stage loop at the present simulated time, then the plant on to ``t_s`` under its pulses."""
+        """One stage loop at the present simulated time, then the plant on to ``t_s`` under its pulses,
+        and the ground truth when due (a late tick's interval is then sampled too, not only its end)."""
         esc = self.params.value.esc
         pulses = self.stage.step(self.sim.t_s)
         self.sim.set_motor_commands([esc.thrust(i, u) for i, u in enumerate(pulses)])
@@ -260,7 +260,9 @@ class SimNode(Node):
             self._stage_frames = self.stage.counters["pulse_frames"]
             self._stage_last_frame_s = self._epoch + self.sim.t_s
             self.pub_stage.publish(Float64MultiArray(data=pulses))
-        return self.sim.advance_to(t_s)
+        samples = self.sim.advance_to(t_s)
+        self.publish_truth()
+        return samples
 
     def _publish_diagnostics(self) -> None:
         s = self.sim
