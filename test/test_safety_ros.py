@@ -213,7 +213,7 @@ def test_the_bridge_kill_stops_the_stage_with_the_controller_dead(tmp_path):
     # Tracking mode (what a real flight flies): it leaves the ground within ~0.2 s of the take-off, paper
     # mode (eq. 44's lag) in ~0.7 s, during which a 0.1 s mocap stall of a loaded machine is motors off.
     ctrl = [CONFIG / "controller_tracking_75hz.yaml"]
-    s = fly.fly(out, SIM, ctrl, mission, domain_id=domain, wall_timeout_s=240.0, progress=False, hil=fly.HilSpec(link="udp", shaper=False), on_flying=kill)
+    s = fly.fly(out, SIM, ctrl, mission, domain_id=domain, wall_timeout_s=180.0, progress=False, hil=fly.HilSpec(link="udp", shaper=False), on_flying=kill)
     for t in threads:
         t.join(60)                  # its last writes before the flight's end (it sets mission.failed last)
     assert "error" not in got, got["error"]
