@@ -135,18 +135,17 @@ def test_watchdog_brings_the_vehicle_down_when_motion_capture_stops(tmp_path):
         assert probe.call(Trigger, "takeoff", Trigger.Request()).success
         probe.spin_until(lambda: any("FLYING/NONE: take-off height reached" in t.data for t in trans), 60, "FLYING")
         probe.spin_until(lambda: any("MOTORS_OFF" in t.data for t in trans), 120, "motors off")
-        # then 2 s of simulated time (a fall from 1 m takes 0.45 s), counted on the ground truth's stamps
-        t_off = float(next(t.data for t in trans if "MOTORS_OFF" in t.data).split()[0][2:])
-        probe.spin_until(lambda: odom and motors and min(stamp_to_ns(odom[-1].header.stamp),
-                                                       stamp_to_ns(motors[-1].header.stamp)) >= (t_off + 2.0) * 1e9,
-                         120, "2 s after motors off")
-        last = max(p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses)
         times = {}
         for t in trans:
             ts = float(t.data.split()[0][2:])
             for stage in ("LEVEL_HOLD", "DESCEND", "MOTORS_OFF"):
                 if "-> " in t.data and t.data.split("-> ")[1].startswith(("FLYING/" + stage, "DISARMED/" + stage)):
                     times.setdefault(stage, ts)
+        # then 2 s of simulated time (a fall from 1 m takes 0.45 s), counted on the ground truth's stamps
+        probe.spin_until(lambda: odom and motors and min(stamp_to_ns(odom[-1].header.stamp),
+                                                       stamp_to_ns(motors[-1].header.stamp))
+                         >= (times["MOTORS_OFF"] + 2.0) * 1e9, 120, "2 s after motors off")
+        last = max(p.header.stamp.sec + p.header.stamp.nanosec * 1e-9 for p in poses)
         p = ctrl_params().supervisor
         # Never early, and in order. How late: a watchdog tick runs when the controller gets the CPU, and
         # during the outage the sim does not wait for it (it pumps 2 ms a sample period), so on a busy

@@ -163,7 +163,7 @@ class SimNode(Node):
 
     def _wait_for_recorder(self, executor) -> None:
         """Lockstep: hold the simulated time while the recorder is more than lockstep_recorder_max_lag_s
-        behind it. Bounded: after lockstep_recorder_timeout_s of silence the recorder is taken as gone
+        behind it. Bounded: a recorder not caught up within lockstep_recorder_timeout_s is taken as gone
         (killed, or not recording /clock) and the flight goes on without it until it reports again."""
         p = self.params.value
         if p.lockstep_recorder_max_lag_s <= 0.0 or self._recorder_t is None or self._recorder_lost:
@@ -177,7 +177,7 @@ class SimNode(Node):
             self.recorder_timeouts += 1
             self._recorder_lost = True
             self.get_logger().warning(f"lockstep: the recorder is {self.sim.t_s - self._recorder_t:.2f} s behind "
-                                      f"and silent for {p.lockstep_recorder_timeout_s} s: no longer waiting for it")
+                                      f"and not caught up within {p.lockstep_recorder_timeout_s} s: no longer waiting for it")
 
     def publish_clock(self) -> None:
         self.pub_clock.publish(cdr.encode_clock(*s_to_sec_ns(self._epoch + self.sim.t_s)))
@@ -238,16 +238,17 @@ class SimNode(Node):
         target = (time.monotonic() - self._wall0) * self.params.value.realtime_factor
         if self.stage is None:
             samples = self.sim.advance_to(target)
+            self.publish_truth()
         else:
             # The onboard stage runs its own loop beside the vehicle: after a late tick (a stall of this
-            # process) it is stepped through the interval at its firmware's loop period, not once, so that
-            # its link failsafe (hold, ramp, minimum pulses) runs on the vehicle's time, not the stall's
-            period = self.stage.cfg["loop_period_s"]
-            samples = self._stage_step_to(min(target, self.sim.t_s + period))
+            # process) it is stepped through the interval at its firmware's loop period (at least a plant
+            # step), not once, so that its link failsafe (hold, ramp, minimum pulses) runs on the vehicle's
+            # time, not the stall's. Once a tick at least: it reads the link even when no step is due.
             dt = self.params.value.plant_dt_s
+            step = max(self.stage.cfg["loop_period_s"], dt)
+            samples = self._stage_step_to(min(target, self.sim.t_s + step))
             while self.sim.t_s + dt <= target + 1e-9:
-                samples += self._stage_step_to(min(target, self.sim.t_s + max(period, dt)))
-        self.publish_truth()
+                samples += self._stage_step_to(min(target, self.sim.t_s + step))
         self.publish_samples(samples)
 
     def _stage_step_to(self, t_s: float) -> list:
